@@ -167,6 +167,9 @@ class ProtocolConfig:
     bottom_noise_rotation_deg: float = _f(5.0, 0.0, 45.0, doc="sigma of the bottom-pool rotation noise (§1)")
     max_replacements: int = _f(25, 0, 10000, doc="unreachable picks replaced from the same pool at most")
     pregrasp_offset_m: float = _f(0.10, 0.0, 0.5, doc="pre-grasp 10 cm back along the approach (§1)")
+    planning_scene: str = _f("perceived", choices=("perceived", "true"),
+                             doc="what the motion planner checks collisions against: the table and the scanned"
+                                 " cloud, as the real rig; or the true object (an oracle, for ablations)")
     lift_height_m: float = _f(0.15, 0.01, 0.5, doc="lift to the test height (§1: 15 cm)")
     shake_angle_deg: float = _f(90.0, 0.0, 180.0, doc="wrist rotation of the stability test (§1)")
     shake_speed_deg_s: float = _f(180.0, 1.0, math.degrees(specs.UR5_MAX_JOINT_SPEED_RAD_S),

@@ -10,7 +10,7 @@ import pytest
 
 from rig.config import Config
 from rig.model.objects import catalog, load_object
-from rig.model.scene import GRIPPER_XML, RIG_XML, UR5_XML, _quiet_mujoco, build_scene
+from rig.model.scene import GRIPPER_XML, RIG_XML, UR5_XML, quiet_mujoco, build_scene
 
 WARNINGS = [w for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"]
 
@@ -32,7 +32,7 @@ def step_under_noise(model: mujoco.MjModel, data: mujoco.MjData, seconds: float,
 
 @pytest.mark.parametrize("path", [UR5_XML, GRIPPER_XML, RIG_XML], ids=lambda p: p.name)
 def test_each_asset_steps_under_noise_without_warnings(path):
-    with _quiet_mujoco():
+    with quiet_mujoco():
         model = mujoco.MjModel.from_xml_path(str(path))
     data = mujoco.MjData(model)
     if model.nkey:

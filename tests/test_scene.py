@@ -8,7 +8,7 @@ import pytest
 
 from rig.config import Config
 from rig.model.objects import box_object
-from rig.model.scene import (ARM_JOINTS, GRIPPER_XML, RIG_XML, UR5_XML, _quiet_mujoco, build_scene)
+from rig.model.scene import (ARM_JOINTS, GRIPPER_XML, RIG_XML, UR5_XML, quiet_mujoco, build_scene)
 from rig.frames import T_inv, make_T
 
 WORKSPACE_X = (-0.7, -0.3)      # facts §2
@@ -23,7 +23,7 @@ def scene():
 def test_asset_files_load_on_their_own():
     for path in (UR5_XML, GRIPPER_XML):
         assert mujoco.MjModel.from_xml_path(str(path)).nbody > 1
-    with _quiet_mujoco():
+    with quiet_mujoco():
         tool = mujoco.MjModel.from_xml_path(str(RIG_XML))
     assert tool.site("tcp").id >= 0 and tool.geom("left_pad").id >= 0
     assert tool.camera("wrist_camera").id >= 0

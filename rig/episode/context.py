@@ -87,6 +87,12 @@ class Rig:
         self.body_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i) or f"body_{i}"
                            for i in range(m.nbody)]
 
+    def reset(self) -> None:
+        """The start of an episode: the model reset (arm at home, gripper open, object at its rest pose) and
+        the planner knowing nothing of the object."""
+        self.scene.reset()
+        self.planner.perceive(None)
+
     def close(self) -> None:
         """Free the camera's GL context (a worker moving on to the next object)."""
         self.camera.close()

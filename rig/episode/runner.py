@@ -104,7 +104,7 @@ class EpisodeRunner:
         streams = self.record_streams if record_streams is None else record_streams
         wall0 = time.perf_counter()
         sc = self.rig.scene
-        sc.reset()
+        self.rig.reset()
         sc.physics_wall_s = 0.0
         ctx = self._new_context(spec, force, streams)
         rec, recorder = ctx.record, ctx.recorder

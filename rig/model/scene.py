@@ -68,7 +68,7 @@ _CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCon
 
 
 @contextlib.contextmanager
-def _quiet_mujoco() -> Iterator[list[str]]:
+def quiet_mujoco() -> Iterator[list[str]]:
     """Collect MuJoCo's compile-time warnings instead of printing them (and writing MUJOCO_LOG.TXT).
 
     Attaching the tool stack with an empty prefix (so that names stay ``tcp``, ``left_pad``, ...) makes
@@ -98,7 +98,7 @@ def apply_physics(spec: mujoco.MjSpec, physics: PhysicsConfig) -> None:
 
 def robot_spec() -> mujoco.MjSpec:
     """The UR5 with the tool stack (FT-300, 2F-85, D435) attached at its flange, no table, no options set."""
-    with _quiet_mujoco():
+    with quiet_mujoco():
         arm = mujoco.MjSpec.from_file(str(UR5_XML))
         tool = mujoco.MjSpec.from_file(str(RIG_XML))
         _copy_option(arm, tool)
@@ -285,7 +285,7 @@ def build_scene(config: Config, obj: ObjectModel | None = None,
                 customize: Callable[[mujoco.MjSpec], None] | None = None) -> Scene:
     """Compile the rig (and ``obj``, if given) and return a :class:`Scene` reset to the home pose."""
     spec = build_spec(config, obj, customize)
-    with _quiet_mujoco():
+    with quiet_mujoco():
         model = spec.compile()
     # pad contact friction from the configuration (the pads have contact priority: theirs governs)
     for name in PAD_GEOMS:

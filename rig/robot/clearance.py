@@ -1,9 +1,18 @@
 """Collision checks of arm motions before they run: the planner the real rig had in MoveIt, kept simple.
 
 A joint-space move is *clear* when, at configurations sampled along it (at most ``STEP_RAD`` apart in every
-joint), no geom of the moving robot (every body below ``base_link``) touches the table or the object, as
-MuJoCo's own collision detection finds it on a private ``MjData`` (the simulation state is not touched).
-Contacts between the robot's own links are not modelled (the UR5 model has no self-collision pairs).
+joint), no geom of the moving robot (every body below ``base_link``) touches an obstacle, as MuJoCo's own
+collision detection finds it on a private model and data (the simulation state is never touched). Contacts
+between the robot's own links are not modelled (the UR5 model has no self-collision pairs).
+
+What the planner knows of the world is its *planning scene*:
+
+- ``perceived`` (the default, as the real rig): the table, and the object only as the robot saw it: the points
+  of the last scan (the preprocessed object cloud, in the believed world frame), each voxel of
+  ``OBSTACLE_VOXEL_M`` a sphere of ``OBSTACLE_RADIUS_M``, like an occupancy map of one view. The planning model
+  is the rig without the object (and with nominal kinematics); before a scan it knows only the table.
+- ``true``: an oracle that checks against the true object at its true pose (the physics model itself), kept
+  for measuring what perception costs.
 """
 
 from __future__ import annotations
@@ -13,41 +22,89 @@ import numpy as np
 
 STEP_RAD = np.radians(4.0)    # sample spacing along a joint path
 MARGIN_M = 0.003              # contacts closer than this count (a small safety margin)
+OBSTACLE_VOXEL_M = 0.01       # the perceived object: one sphere per occupied 1 cm voxel of the scan ...
+OBSTACLE_RADIUS_M = 0.007     # ... covering its points (a voxel's half diagonal is 8.7 mm; points lie on faces)
+MAX_OBSTACLES = 600           # spheres in the planning model (a 25 x 25 cm face at 1 cm is 625 voxels)
+_PARKED_M = (0.0, 0.0, -10.0)  # unused spheres, far below the floor
+
+
+def moving_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Mask of the geoms of every body below ``base_link`` (the moving robot)."""
+    base = model.body("base_link").id
+    moving = np.zeros(model.nbody, bool)
+    for b in range(model.nbody):
+        p = b
+        while p != 0 and p != base:
+            p = model.body_parentid[p]
+        moving[b] = p == base and b != base
+    return moving[model.geom_bodyid]
+
+
+def add_obstacle_spheres(spec: mujoco.MjSpec, n: int = MAX_OBSTACLES) -> None:
+    """Add ``n`` parked sphere geoms ``obstacle_<i>`` to the world body of a planning model."""
+    for i in range(n):
+        g = spec.worldbody.add_geom(name=f"obstacle_{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                                    size=[OBSTACLE_RADIUS_M, 0, 0], pos=list(_PARKED_M))
+        g.contype, g.conaffinity, g.group = 1, 1, 5
 
 
 class ClearanceChecker:
-    """Checks robot configurations and joint paths against the table and the object."""
+    """Checks robot configurations and joint paths against a planning scene (module docstring).
 
-    def __init__(self, scene):
-        m = scene.model
-        self.scene = scene
+    ``model``: the planning model (for ``perceived``: the rig without the object, with obstacle spheres; for
+    ``true``: the physics model). ``state_source``: the data whose ``qpos`` the checks start from (the object's
+    pose for ``true``); the arm joints are then set to the configuration checked.
+    """
+
+    def __init__(self, model: mujoco.MjModel, arm_qpos_adr: np.ndarray, state_source: mujoco.MjData | None = None,
+                 object_body_id: int | None = None):
+        m = model
         self.model = m
         self.data = mujoco.MjData(m)
-        base = m.body("base_link").id
-        moving = np.zeros(m.nbody, bool)
-        for b in range(m.nbody):
-            p = b
-            while p != 0 and p != base:
-                p = m.body_parentid[p]
-            moving[b] = p == base and b != base
-        self._moving_geom = moving[m.geom_bodyid]
+        self.arm_qpos_adr = np.asarray(arm_qpos_adr, int)
+        self._source = state_source
+        self._moving_geom = moving_geoms(m)
         env_bodies = {m.body("world").id}
-        if scene.object_body_id is not None:
-            env_bodies.add(scene.object_body_id)
+        if object_body_id is not None:
+            env_bodies.add(object_body_id)
         self._env_geom = np.isin(m.geom_bodyid, list(env_bodies))
+        self._obstacles = np.array([i for i in range(m.ngeom) if (m.geom(i).name or "").startswith("obstacle_")],
+                                   dtype=int)
+        self.n_obstacles = 0
+
+    def set_obstacles(self, points_m: np.ndarray | None) -> int:
+        """The perceived object: one sphere per occupied voxel of ``points_m`` ((N, 3), world frame); None or
+        empty = nothing perceived. Returns the number of spheres placed (at most the model's pool)."""
+        m = self.model
+        centres = np.zeros((0, 3))
+        if points_m is not None and len(points_m):
+            p = np.asarray(points_m, float)
+            cell = np.floor(p / OBSTACLE_VOXEL_M).astype(np.int64)
+            _, inv = np.unique(cell, axis=0, return_inverse=True)
+            inv = inv.ravel()
+            sums = np.zeros((inv.max() + 1, 3))
+            np.add.at(sums, inv, p)
+            centres = sums / np.bincount(inv)[:, None]
+        k = min(len(centres), len(self._obstacles))
+        if len(centres) > k:     # keep an even subset rather than one end of the cloud
+            centres = centres[np.linspace(0, len(centres) - 1, k).round().astype(int)]
+        m.geom_pos[self._obstacles] = _PARKED_M
+        m.geom_pos[self._obstacles[:k]] = centres
+        self.n_obstacles = int(k)
+        return self.n_obstacles
 
     def _sync(self) -> None:
-        d, src = self.data, self.scene.data
-        d.qpos[:] = src.qpos
+        if self._source is not None:
+            self.data.qpos[:] = self._source.qpos
 
     def config_clear(self, q6) -> bool:
-        """True when the robot at ``q6`` touches neither the table nor the object (object at its current pose)."""
+        """True when the robot at ``q6`` touches no obstacle of the planning scene."""
         self._sync()
         return self._clear_at(np.asarray(q6, float))
 
     def _clear_at(self, q6: np.ndarray) -> bool:
         m, d = self.model, self.data
-        d.qpos[self.scene.arm_qpos_adr] = q6
+        d.qpos[self.arm_qpos_adr] = q6
         mujoco.mj_fwdPosition(m, d)
         for i in range(d.ncon):
             c = d.contact[i]

@@ -15,6 +15,10 @@ executable when (in this order; the first failure is the reason):
 6. a clear joint route to the pre-grasp exists: direct, through the home pose, or through a high waypoint over
    tall objects.
 
+Collisions are checked against the planning scene (:mod:`rig.robot.clearance`): by default what the robot
+perceived (the table and the scanned cloud, never the true object), as the real rig's planner only knew what
+its camera had seen.
+
 Units: rad, m, s. Poses are 4x4 ``world_T_frame`` in base_link.
 """
 
@@ -28,7 +32,7 @@ import numpy as np
 from rig.config import Config
 from rig.frames import make_T
 from rig.robot.arm import Arm, JointPath
-from rig.robot.clearance import ClearanceChecker
+from rig.robot.clearance import ClearanceChecker, add_obstacle_spheres
 from rig.robot.gripper import GripperGeometry
 from rig.model.scene import Scene
 
@@ -55,11 +59,24 @@ class GraspPlanner:
         self.scene = scene
         self.arm = arm
         self.config = config
-        self.clearance = ClearanceChecker(scene)
+        if config.protocol.planning_scene == "true":
+            self.clearance = ClearanceChecker(scene.model, scene.arm_qpos_adr, scene.data, scene.object_body_id)
+        else:
+            from rig.model.scene import build_spec, quiet_mujoco
+            spec = build_spec(config, None, customize=add_obstacle_spheres)
+            with quiet_mujoco():
+                model = spec.compile()
+            self.clearance = ClearanceChecker(model, scene.arm_qpos_adr)
         self.tcp_from_base_m = GripperGeometry.from_model(scene.model).tcp_from_base_m
         down = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
         self.q_high = arm.ik(make_T(down, HIGH_WAYPOINT_M), q_init=scene.home_qpos)
         self.last_failure: str | None = None
+
+    def perceive(self, points_m: np.ndarray | None) -> None:
+        """What the planner knows of the object from now on: the scanned points ((N, 3), believed world frame),
+        or None (nothing seen yet). The oracle planning scene ignores it."""
+        if self.config.protocol.planning_scene == "perceived":
+            self.clearance.set_obstacles(points_m)
 
     def pregrasp(self, world_T_grasp: np.ndarray) -> np.ndarray:
         """The pre-grasp pose: ``pregrasp_offset_m`` back along the grasp's approach (+x)."""

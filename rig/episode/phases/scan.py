@@ -50,6 +50,7 @@ def run(ctx: EpisodeContext) -> ScanResult:
     ctx.record.camera_pose = pose_dict(cap.world_T_optical)
     cloud = backproject(cap.depth_m, cap.intrinsics, cap.world_T_optical, cap.rgb)
     proc = preprocess(cloud.points, cloud.colors, ctx.config.cloud, ctx.rngs["cloud"])
+    rig.planner.perceive(proc.points)            # from now on the planner knows the object as it was seen
     t_s = float(sc.data.time)
     ctx.recorder.camera_pose(t_s, cap.world_T_optical)
     return ScanResult(capture=cap, cloud=cloud, processed=proc, time_s=t_s,
