@@ -147,9 +147,9 @@ class CandidateConfig:
                                       " sides of a single view, see support_walls)")
     stroke_margin_m: float = _f(0.01, 0.0005, 0.085,
                                 doc="width margin to the stroke for full marks in the score")
-    support_walls: bool = _f(True, doc="complete hidden sides: extrude the cloud's footprint down to the table"
-                                       " (virtual points for collisions and, weighted by hidden_side_prior,"
-                                       " contacts)")
+    support_walls: bool = _f(False, doc="complete hidden sides: extrude the cloud's footprint down to the table"
+                                        " (virtual points for collisions and, weighted by hidden_side_prior,"
+                                        " contacts). Off: GPD has no such step, the real rig saw one view only")
 
 
 @dataclass(frozen=True)
@@ -172,18 +172,103 @@ class ProtocolConfig:
                                  " cloud, as the real rig; or the true object (an oracle, for ablations)")
     lift_height_m: float = _f(0.15, 0.01, 0.5, doc="lift to the test height (§1: 15 cm)")
     shake_angle_deg: float = _f(90.0, 0.0, 180.0, doc="wrist rotation of the stability test (§1)")
+    shake_profile: str = _f("urscript", choices=("urscript", "peak", "custom"),
+                            doc="speed of the stability test's turns (the paper gives none): urscript = movej's"
+                                " defaults 1.05 rad/s, 1.4 rad/s^2 (§3); peak = the UR5's 180 deg/s at"
+                                " 720 deg/s^2; custom = shake_speed_deg_s and shake_accel_deg_s2")
     shake_speed_deg_s: float = _f(180.0, 1.0, math.degrees(specs.UR5_MAX_JOINT_SPEED_RAD_S),
-                                  doc="peak wrist speed of the stability test: the UR5 maximum (§3); the paper "
-                                      "gives none")
-    shake_accel_deg_s2: float = _f(720.0, 10.0, 3000.0, doc="wrist acceleration of the stability test")
+                                  doc="peak wrist speed of the stability test with shake_profile = custom")
+    shake_accel_deg_s2: float = _f(720.0, 10.0, 3000.0,
+                                   doc="wrist acceleration of the stability test with shake_profile = custom")
     slip_threshold_mm: float = _f(15.0, 0.1, 1000.0,
-                                  doc="object motion relative to the tcp above this = not stable")
+                                  doc="stable only if the object's centre of mass moved less than this relative to"
+                                      " the tcp during the test (estimate: a slip an operator sees)")
+    pivot_threshold_deg: float = _f(15.0, 0.1, 180.0,
+                                    doc="... and it turned less than this relative to the tcp (the paper saw rigid"
+                                        " objects pivot in the grip: estimate of what an operator calls insecure)")
+    contact_loss_s: float = _f(0.05, 0.0, 10.0,
+                               doc="... and neither pad lost contact for longer than this (a momentary dip of the"
+                                   " contact force is not a drop)")
+    selection: str = _f("rule", choices=("rule", "top"),
+                        doc="rule = the 80% rule (§1); top = always the top pool (to measure the rule's effect)")
     drop_height_m: float = _f(0.20, 0.0, 1.0, doc="release height of a drop (object bottom above table)")
     settle_linear_m_s: float = _f(0.005, 1e-5, 1.0, doc="at rest: linear speed below this ...")
     settle_angular_rad_s: float = _f(0.05, 1e-4, 10.0, doc="... and angular speed below this ...")
     settle_hold_s: float = _f(0.1, 0.0, 10.0, doc="... for this long")
     settle_max_s: float = _f(3.0, 0.1, 60.0, doc="a drop not at rest after this is re-placed")
     max_replacements_placement: int = _f(10, 0, 1000, doc="re-placements of an object resting out of bounds")
+
+
+@dataclass(frozen=True)
+class ErrorsConfig:
+    """The reality-gap model's random error sources (docs/reality_gap.md gives each source and range).
+
+    Drawn once per campaign (one robot, one camera unit, one calibration; from the campaign seed): the hand-eye
+    calibration error, the UR5's kinematic error, the camera's disparity bias. Drawn per episode (from the
+    episode seed): the correlated depth noise, the flying pixels, the grip force. ``preset = "ideal"`` sets
+    every magnitude to 0 unless given explicitly (the error-free rig, to measure the gap).
+    """
+
+    preset: str = _f("calibrated", choices=("calibrated", "ideal"),
+                     doc="calibrated = the magnitudes below; ideal = all 0 (any given explicitly still applies)")
+    hand_eye_translation_mm: float = _f(3.0, 0.0, 50.0,
+                                        doc="RMS of the hand-eye calibration's translation error (easy_handeye on"
+                                            " a UR arm: 1-8 mm; per campaign)")
+    hand_eye_rotation_deg: float = _f(0.5, 0.0, 10.0,
+                                      doc="RMS of its rotation error (0.2-1.5 deg; per campaign)")
+    link_offset_mm: float = _f(0.5, 0.0, 10.0,
+                               doc="sigma per axis of each UR5 link frame's offset between the true arm and the"
+                                   " nominal model the planner uses (estimate; per campaign)")
+    joint_offset_deg: float = _f(0.05, 0.0, 5.0,
+                                 doc="sigma of each UR5 joint's zero offset (estimate; per campaign)")
+    disparity_bias_px: float = _f(0.1, 0.0, 2.0,
+                                  doc="sigma of the camera unit's disparity offset: the D435's <2% at 2 m is"
+                                      " ~0.2 px (per campaign)")
+    disparity_correlated_px: float = _f(0.06, 0.0, 2.0,
+                                        doc="sigma of the spatially correlated disparity noise of stereo matching"
+                                            " (estimate; per scan)")
+    disparity_correlation_px: float = _f(4.0, 0.5, 50.0,
+                                         doc="its correlation length, px (the matching window; estimate)")
+    edge_flying: float = _f(0.25, 0.0, 1.0,
+                            doc="probability that a pixel at a depth edge floats between fore- and background"
+                                " (a flying pixel) instead of being valid or dropped (estimate; per scan)")
+    grip_force_sigma_n: float = _f(15.0, 0.0, 100.0,
+                                   doc="sigma of the grip force about the commanded value, clipped at 2 sigma"
+                                       " (current-controlled, contact-location dependent: estimate; per episode)")
+
+
+#: Magnitudes of the "ideal" preset: every error source off.
+IDEAL_ERRORS: dict[str, Any] = {
+    "hand_eye_translation_mm": 0.0, "hand_eye_rotation_deg": 0.0, "link_offset_mm": 0.0, "joint_offset_deg": 0.0,
+    "disparity_bias_px": 0.0, "disparity_correlated_px": 0.0, "edge_flying": 0.0, "grip_force_sigma_n": 0.0}
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """The pads' contact with the object (docs/reality_gap.md, "Contact").
+
+    ``pad_model = "materials"``: the pads' sliding friction is that of silicone on the object's material (the
+    catalogue's ``material``) times ``pad_wear``; their torsional friction comes from the contact patch found
+    after closing (``torsion = "patch"``). ``"fixed"``: ``gripper.pad_friction`` and
+    ``gripper.pad_torsional_friction_m`` on every object, as the rig had before.
+    """
+
+    pad_model: str = _f("materials", choices=("materials", "fixed"), doc="see the class docstring")
+    mu_pet: float = _f(0.8, 0.05, 3.0, doc="silicone on PET (glossy bottle): estimate 0.5-1.1")
+    mu_hdpe: float = _f(0.6, 0.05, 3.0, doc="silicone on HDPE (waxy squeeze bottle): estimate 0.35-0.9")
+    mu_pp: float = _f(0.6, 0.05, 3.0, doc="silicone on PP (tubs, caps): estimate 0.35-0.9")
+    mu_cardboard: float = _f(0.7, 0.05, 3.0, doc="silicone on printed or varnished cardboard: estimate 0.45-0.9")
+    mu_tinplate: float = _f(0.6, 0.05, 3.0, doc="silicone on a lacquered tinplate can: estimate 0.35-0.9")
+    mu_glass: float = _f(0.9, 0.05, 3.0, doc="silicone on clean glass: estimate 0.6-1.2")
+    pad_wear: float = _f(0.85, 0.3, 1.0, doc="factor on every pad friction: dust and skin oil on pads used for"
+                                             " 1500 grasps (estimate 0.7-1.0)")
+    torsion: str = _f("patch", choices=("patch", "fixed"),
+                      doc="patch: torsional friction = mu x mean lever arm of the contact patch (uniform pressure);"
+                          " fixed: gripper.pad_torsional_friction_m")
+    compliance_depth_mm: float = _f(0.5, 0.05, 5.0,
+                                    doc="surface within this of a pad's face touches it: the silicone's"
+                                        " compression under ~150 N (estimate 0.2-1.0)")
+    min_patch_radius_mm: float = _f(0.5, 0.0, 20.0, doc="the smallest lever arm (a point contact is not a point)")
 
 
 @dataclass(frozen=True)
@@ -196,6 +281,8 @@ class Config:
     cloud: CloudConfig = field(default_factory=CloudConfig)
     candidates: CandidateConfig = field(default_factory=CandidateConfig)
     protocol: ProtocolConfig = field(default_factory=ProtocolConfig)
+    errors: ErrorsConfig = field(default_factory=ErrorsConfig)
+    contact: ContactConfig = field(default_factory=ContactConfig)
 
     def validate(self) -> "Config":
         for sec in fields(self):
@@ -215,7 +302,8 @@ class Config:
 
     def replace(self, **sections: dict[str, Any]) -> "Config":
         """A copy with some fields of some sections changed: ``cfg.replace(gripper={"force_n": 20})``."""
-        new = {k: dataclasses.replace(getattr(self, k), **v) for k, v in sections.items()}
+        new = {k: dataclasses.replace(getattr(self, k), **(_preset_values(v) if k == "errors" else v))
+               for k, v in sections.items()}
         return dataclasses.replace(self, **new).validate()
 
     def to_dict(self) -> dict[str, Any]:
@@ -228,6 +316,13 @@ class Config:
 
     def to_toml(self) -> str:
         return tomli_w.dumps(self.to_dict())
+
+
+def _preset_values(values: dict[str, Any]) -> dict[str, Any]:
+    """``[errors]`` values with the preset's magnitudes under the ones given explicitly."""
+    if isinstance(values, dict) and values.get("preset") == "ideal":
+        return {**IDEAL_ERRORS, **values}
+    return values
 
 
 def _check_value(value: Any, f: dataclasses.Field, key: str, default: Any) -> Any:
@@ -286,6 +381,8 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> Config:
         cls = sections[sec_name].default_factory  # type: ignore[misc]
         known = {f.name: f for f in fields(cls)}
         checked = {}
+        if sec_name == "errors":
+            values = _preset_values(values)
         for key, value in values.items():
             if key not in known:
                 raise InputError(f"{source}: unknown key {sec_name}.{key}")
@@ -316,3 +413,12 @@ def config_from_toml(text: str, source: str = "config") -> Config:
     except tomllib.TOMLDecodeError as e:
         raise InputError(f"{source} is not valid TOML: {e}") from None
     return config_from_dict(data, source=source)
+
+
+def shake_rates_rad(p: ProtocolConfig) -> tuple[float, float]:
+    """(peak speed rad/s, acceleration rad/s^2) of the stability test's turns for ``p.shake_profile``."""
+    if p.shake_profile == "urscript":
+        return specs.URSCRIPT_MOVEJ_SPEED_RAD_S, specs.URSCRIPT_MOVEJ_ACCEL_RAD_S2
+    if p.shake_profile == "peak":
+        return specs.UR5_MAX_JOINT_SPEED_RAD_S, math.radians(720.0)
+    return math.radians(p.shake_speed_deg_s), math.radians(p.shake_accel_deg_s2)
