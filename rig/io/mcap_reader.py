@@ -3,10 +3,10 @@
 Plain ``mcap`` package + ``mcap-protobuf-support`` (the Foxglove protobuf schemas are stored in the file,
 so nothing from the writer is needed to decode). Checked on every read:
 
-- the magic at both ends (a missing head = "not an MCAP file", a missing tail = "truncated"),
-- every chunk's CRC and the data section's CRC (``mcap.stream_reader.StreamReader``),
-- the attachment CRCs and the summary-section CRC of the footer (checked here: the Python ``mcap``
-  reader skips them).
+- the magic at both ends (a missing head = "not an MCAP file", a missing tail = "truncated"), the attachment
+  CRCs and the summary-section CRC of the footer (:mod:`rig.io.mcap_crc`: the Python ``mcap`` reader skips
+  them),
+- every chunk's CRC and the data section's CRC (``mcap.stream_reader.StreamReader``).
 
 Any of these failing raises :class:`rig.errors.InputError` (exit 2 of ``collect.py replay``).
 """
@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import io
 import json
-import struct
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -28,16 +26,12 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
 from rig.errors import InputError
-
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_OP_FOOTER = 0x02
-_OP_ATTACHMENT = 0x09
-_RECORD_PREFIX = 9          # opcode (1 byte) + record length (8 bytes)
-
-EPISODE_METADATA = "episode"
-CONFIG_ATTACHMENT = "config.toml"
-RESULT_TOPIC = "/episode/result"
-
+from rig.io.episode_record import decode_metadata_value
+from rig.io.mcap_crc import check_whole_file
+from rig.io.topics import (
+    COMPRESSED_IMAGE_SCHEMA_NAME, CONFIG_ATTACHMENT, METADATA_NAME, OPTICAL_FRAME, TOPIC_COLOR, TOPIC_COLOR_INFO,
+    TOPIC_DEPTH, TOPIC_POINTS, TOPIC_RESULT, TOPIC_TF,
+)
 
 @dataclass(frozen=True)
 class EpisodeMessage:
@@ -65,66 +59,8 @@ class EpisodeMessage:
                              f"{self.schema_name!r} ({e})") from None
 
 
-def _u32(b: bytes, at: int) -> int:
-    return struct.unpack_from("<I", b, at)[0]
-
-
-def _u64(b: bytes, at: int) -> int:
-    return struct.unpack_from("<Q", b, at)[0]
-
-
-def _attachment_crc_at(content: bytes) -> int:
-    """Offset of the CRC field inside an Attachment record's content."""
-    at = 16                                          # log_time, create_time
-    for _ in range(2):                               # name, media_type
-        at += 4 + _u32(content, at)
-    return at + 8 + _u64(content, at)                # data length, data
-
-
-def check_record_crcs(data: bytes, where: str = "file") -> None:
-    """Check the attachment CRCs and the footer's summary CRC of a whole MCAP file in memory.
-
-    Walks the top-level records between the two magics. A record running past the end means the file
-    was cut short. CRC fields that are 0 mean "not computed" (MCAP spec) and are not checked.
-    """
-    end = len(data) - len(MCAP_MAGIC)
-    pos = len(MCAP_MAGIC)
-    while pos < end:
-        if pos + _RECORD_PREFIX > end:
-            raise InputError(f"{where}: truncated MCAP file (record header at byte {pos})")
-        op, length = data[pos], _u64(data, pos + 1)
-        start, stop = pos + _RECORD_PREFIX, pos + _RECORD_PREFIX + length
-        if stop > end:
-            raise InputError(f"{where}: truncated MCAP file (record at byte {pos} runs past the end)")
-        content = data[start:stop]
-        try:
-            if op == _OP_ATTACHMENT:
-                at = _attachment_crc_at(content)
-                stored = _u32(content, at)
-                if stored and stored != zlib.crc32(content[:at]):
-                    raise InputError(f"{where}: corrupt MCAP file (attachment CRC mismatch at byte {pos})")
-            elif op == _OP_FOOTER:
-                summary_start, stored = _u64(content, 0), _u32(content, 16)
-                if stored and summary_start:
-                    if zlib.crc32(data[summary_start:start + 16]) != stored:
-                        raise InputError(f"{where}: corrupt MCAP file (summary CRC mismatch)")
-                if stop != end:
-                    raise InputError(f"{where}: corrupt MCAP file (data after the footer)")
-        except struct.error:
-            raise InputError(f"{where}: corrupt MCAP file (malformed record at byte {pos})") from None
-        pos = stop
-
-
 def _json_decoder(data: bytes) -> Any:
     return json.loads(data.decode("utf-8"))
-
-
-def decode_metadata_value(text: str) -> Any:
-    """Invert the writer's metadata encoding: JSON where it parses, else the string itself."""
-    try:
-        return json.loads(text)
-    except (json.JSONDecodeError, TypeError):
-        return text
 
 
 def read_episode(path, decode: bool = True) -> dict:
@@ -148,11 +84,7 @@ def read_episode(path, decode: bool = True) -> dict:
         data = p.read_bytes()
     except OSError as e:
         raise InputError(f"{p}: cannot read ({e.strerror})") from None
-    if not data.startswith(MCAP_MAGIC):
-        raise InputError(f"{p}: not an MCAP file")
-    if len(data) < 2 * len(MCAP_MAGIC) or not data.endswith(MCAP_MAGIC):
-        raise InputError(f"{p}: truncated MCAP file (no closing magic)")
-    check_record_crcs(data, str(p))
+    check_whole_file(data, str(p))
 
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -205,7 +137,7 @@ def read_episode(path, decode: bool = True) -> dict:
                     raise InputError(f"{p}: topic {ch.topic}: schema {schema_name!r} does not load ({e})") from None
             if decoders[ch.id] is None:
                 raise InputError(f"{p}: topic {ch.topic}: no decoder for encoding {ch.message_encoding!r}")
-        if decode or ch.topic == RESULT_TOPIC:
+        if decode or ch.topic == TOPIC_RESULT:
             try:
                 decoded = decoders[ch.id](bytes(m.data))
             except Exception as e:
@@ -216,16 +148,16 @@ def read_episode(path, decode: bool = True) -> dict:
                                        publish_time_ns=m.publish_time, sequence=m.sequence,
                                        data=bytes(m.data), message=decoded if decode else None,
                                        decoder=decoders[ch.id]))
-        if ch.topic == RESULT_TOPIC:
+        if ch.topic == TOPIC_RESULT:
             result = decoded
 
-    episode_meta = metadata.get(EPISODE_METADATA)
-    if RESULT_TOPIC in topics and isinstance(result, dict):
+    episode_meta = metadata.get(METADATA_NAME)
+    if TOPIC_RESULT in topics and isinstance(result, dict):
         record = result
     elif episode_meta:
         record = {k: decode_metadata_value(v) for k, v in episode_meta.items()}
     else:
-        raise InputError(f"{p}: no episode record (neither {RESULT_TOPIC} nor metadata {EPISODE_METADATA!r})")
+        raise InputError(f"{p}: no episode record (neither {TOPIC_RESULT} nor metadata {METADATA_NAME!r})")
     config = attachments.get(CONFIG_ATTACHMENT)
     return {
         "record": record,
@@ -239,7 +171,6 @@ def read_episode(path, decode: bool = True) -> dict:
     }
 
 
-OPTICAL_FRAME = "wrist_camera_optical"
 # foxglove.PackedElementField.NumericType -> numpy dtype
 _PACKED_TYPES = {1: "u1", 2: "i1", 3: "<u2", 4: "<i2", 5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
 
@@ -260,14 +191,14 @@ def read_scan_streams(path) -> dict:
     from rig.frames import T_from_pos_quat_xyzw
 
     ep = read_episode(path, decode=False)
-    color, depth = _first(ep, "/camera/color/image"), _first(ep, "/camera/depth/image")
-    info, cloud = _first(ep, "/camera/color/camera_info"), _first(ep, "/scan/points")
+    color, depth = _first(ep, TOPIC_COLOR), _first(ep, TOPIC_DEPTH)
+    info, cloud = _first(ep, TOPIC_COLOR_INFO), _first(ep, TOPIC_POINTS)
     missing = [n for n, m in (("colour image", color), ("depth image", depth), ("camera info", info),
                               ("point cloud", cloud)) if m is None]
     if missing:
         raise InputError(f"{path}: no scan in this episode file (missing {', '.join(missing)})")
     c = color.decoded()
-    if color.schema_name == "foxglove.CompressedImage":
+    if color.schema_name == COMPRESSED_IMAGE_SCHEMA_NAME:
         import cv2
         bgr = cv2.imdecode(np.frombuffer(c.data, np.uint8), cv2.IMREAD_COLOR)
         if bgr is None:
@@ -290,7 +221,7 @@ def read_scan_streams(path) -> dict:
     t_img = color.log_time_ns
     best = None                                  # (|dt|, T) of the optical-frame transforms seen
     for m in ep["messages"]:
-        if m.topic != "/tf" or (best is not None and best[0] == 0):
+        if m.topic != TOPIC_TF or (best is not None and best[0] == 0):
             continue
         for tf in m.decoded().transforms:
             if tf.child_frame_id == OPTICAL_FRAME:
@@ -299,19 +230,19 @@ def read_scan_streams(path) -> dict:
                     tr, q = tf.translation, tf.rotation
                     best = (dt, T_from_pos_quat_xyzw([tr.x, tr.y, tr.z], [q.x, q.y, q.z, q.w]))
     if best is None:
-        raise InputError(f"{path}: no {OPTICAL_FRAME} transform on /tf")
+        raise InputError(f"{path}: no {OPTICAL_FRAME} transform on {TOPIC_TF}")
 
     pc = cloud.decoded()
     fields = {f.name: (f.offset, int(f.type)) for f in pc.fields}
     if not {"x", "y", "z"} <= set(fields) or pc.point_stride <= 0:
-        raise InputError(f"{path}: /scan/points has no x y z fields")
+        raise InputError(f"{path}: {TOPIC_POINTS} has no x y z fields")
     raw = np.frombuffer(pc.data, np.uint8).reshape(-1, pc.point_stride)
 
     def column(name: str) -> np.ndarray:
         offset, ftype = fields[name]
         dtype = _PACKED_TYPES.get(ftype)
         if dtype is None:
-            raise InputError(f"{path}: /scan/points field {name} has an unsupported numeric type {ftype}")
+            raise InputError(f"{path}: {TOPIC_POINTS} field {name} has an unsupported numeric type {ftype}")
         width = np.dtype(dtype).itemsize
         return raw[:, offset:offset + width].copy().view(dtype).ravel()
 
