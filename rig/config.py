@@ -144,12 +144,15 @@ class CandidateConfig:
                                    " finger's contacts (2 voxels)")
     hidden_side_prior: float = _f(0.5, 0.0, 1.0,
                                   doc="score cap of a finger side whose contacts are only virtual (hidden"
-                                      " sides of a single view, see support_walls)")
+                                      " sides of a single view, see hidden_sides)")
     stroke_margin_m: float = _f(0.01, 0.0005, 0.085,
                                 doc="width margin to the stroke for full marks in the score")
-    support_walls: bool = _f(False, doc="complete hidden sides: extrude the cloud's footprint down to the table"
-                                        " (virtual points for collisions and, weighted by hidden_side_prior,"
-                                        " contacts). Off: GPD has no such step, the real rig saw one view only")
+    hidden_sides: str = _f("prior", choices=("none", "prior", "walls"),
+                           doc="the unseen sides of a single view: none = only seen points count; prior = the"
+                               " cloud's footprint extruded to the table gives virtual contacts for the score"
+                               " (capped by hidden_side_prior, as GPD's classifier learned what lies behind a"
+                               " silhouette) but no obstacles: collisions are checked against what was seen;"
+                               " walls = the virtual points are obstacles too (an oracle of the hidden shape)")
 
 
 @dataclass(frozen=True)

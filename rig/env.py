@@ -40,8 +40,9 @@ class GraspEnv(dm_env.Environment):
     def __init__(self, object_name: str, config: Config | None = None, seed: int = 0):
         from rig.episode.runner import EpisodeRunner
         self.config = (config or Config()).validate()
-        self.runner = EpisodeRunner(self.config, object_name, record_streams=False)
         self.seed = int(seed)
+        # the environment's seed is its campaign seed: the same rig (calibration errors) for all its episodes
+        self.runner = EpisodeRunner(self.config, object_name, record_streams=False, calibration_seed=self.seed)
         p = self.config.protocol
         self._schedule = protocol.placement_schedule(p.attempts, p.upright)
         self._attempt = -1
@@ -114,7 +115,7 @@ class GraspEnv(dm_env.Environment):
         pts[:n] = proc.points[:n]
         nrm[:n] = proc.normals[:n]
         return {"rgb": cap.rgb, "depth_mm": cap.depth_mm, "points": pts, "normals": nrm,
-                "n_points": np.int32(n), "camera_pose": _pose7(cap.world_T_optical)}
+                "n_points": np.int32(n), "camera_pose": _pose7(obs["world_T_optical"])}
 
     def close(self) -> None:
         self.runner.close()

@@ -115,7 +115,7 @@ def check_campaign(directory: Path, check_files: bool = True) -> list[str]:
                            f"(successes / valid attempts so far)")
             invalid = r["invalid"]
             if invalid is None:
-                want_pool = choose_pool(want_ratio, p.success_threshold)
+                want_pool = "top" if p.selection == "top" else choose_pool(want_ratio, p.success_threshold)
                 if r["pool"] != want_pool:
                     out.append(f"{eid}: pool {r['pool']!r}, the 80% rule at ratio {want_ratio:.3f} "
                                f"says {want_pool!r}")

@@ -102,7 +102,7 @@ def run_object_job(job: ObjectJob, mcap_dir: Path | None) -> Iterator[tuple[dict
     from rig.episode.runner import EpisodeRunner
 
     cfg = config_from_toml(job.config_toml, source="campaign config")
-    runner = EpisodeRunner(cfg, job.object_name)
+    runner = EpisodeRunner(cfg, job.object_name, calibration_seed=job.campaign_seed)
     schedule = protocol.placement_schedule(job.attempts, job.upright)
     history = [{"invalid": None if valid else "x", "success": success} for valid, success in job.history]
     try:

@@ -18,7 +18,7 @@ import numpy as np
 from rig.config import Config
 from rig.episode.record import EpisodeRecord
 
-DRAW_SITES = ("place", "camera", "cloud", "candidates", "select")
+DRAW_SITES = ("place", "camera", "cloud", "candidates", "select", "gripper")
 
 _SCAN_POSES: dict = {}   # per process: camera config -> the four scan poses (robot and camera geometry only)
 
@@ -57,11 +57,19 @@ def draw_generators(seed: int) -> dict[str, np.random.Generator]:
 
 class Rig:
     """The simulated rig with one object: model, arm, gripper, camera, scan poses and planner, built once and
-    reset per episode."""
+    reset per episode.
 
-    def __init__(self, config: Config, object_name: str):
+    ``calibration_seed`` (the campaign seed; 0 for a lone trial) draws what this rig gets wrong for all its
+    episodes (:mod:`rig.model.calibration`): the hand-eye calibration error the perception uses, the arm's
+    kinematic error built into the physics model, the camera's disparity bias. The pads' sliding friction is
+    set for the object's material (:mod:`rig.robot.contact`).
+    """
+
+    def __init__(self, config: Config, object_name: str, calibration_seed: int = 0):
         from rig.episode.scan_poses import find_scan_poses
+        from rig.model.calibration import apply_kinematic_errors, draw_calibration
         from rig.model.objects import catalog, load_object
+        from rig.robot.contact import SurfaceSamples, pad_friction
         from rig.model.scene import build_scene
         from rig.robot.arm import Arm
         from rig.robot.gripper import Gripper
@@ -72,26 +80,44 @@ class Rig:
         self.obj = load_object(object_name)
         self.object_id = int(next(r["id"] for r in catalog() if r["name"] == object_name))
         self.scene = build_scene(config, self.obj)
+        # everything the robot computes (IK, the scan poses, the planner) uses the nominal arm: built first,
+        # from the model before the calibration's errors go into it
         self.arm = Arm(self.scene)
         self.gripper = Gripper(self.scene)
         self.camera = DepthCamera(self.scene.model, "wrist_camera", config.camera)
         self.intr = Intrinsics.from_config(config.camera)
         self.scene.reset()
-        key = config.camera
+        key = config.camera   # the scan poses depend on the nominal robot and the camera only
         if key not in _SCAN_POSES:
             _SCAN_POSES[key] = find_scan_poses(self.scene, self.arm, self.intr, config.camera.min_range_m,
                                                config.camera.max_range_m)
         self.scan_poses = _SCAN_POSES[key]
         self.planner = GraspPlanner(self.scene, self.arm, config)
+        # the true rig: the arm's kinematic errors into the physics model, the pads' friction for the material
+        self.calibration = draw_calibration(calibration_seed, config.errors)
+        apply_kinematic_errors(self.scene.model, self.calibration)
+        self.material = getattr(self.obj, "material", "pp")
+        self.pad_mu = pad_friction(self.material, config)
+        for g in self.scene.pad_geom_ids:
+            self.scene.model.geom_friction[g, 0] = self.pad_mu
+        self.surface = SurfaceSamples.of(self.obj.visual_vertices, self.obj.visual_faces)
+        self.scene.reset()
         m = self.scene.model
         self.body_names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, i) or f"body_{i}"
                            for i in range(m.nbody)]
 
     def reset(self) -> None:
-        """The start of an episode: the model reset (arm at home, gripper open, object at its rest pose) and
-        the planner knowing nothing of the object."""
+        """The start of an episode: the model reset (arm at home, gripper open, object at its rest pose), the
+        pads' torsional friction back to its configured value, and the planner knowing nothing of the object."""
         self.scene.reset()
+        for g in self.scene.pad_geom_ids:
+            self.scene.model.geom_friction[g, 1] = self.config.gripper.pad_torsional_friction_m
         self.planner.perceive(None)
+
+    def believed_world_T_optical(self, q6: np.ndarray) -> np.ndarray:
+        """Where the robot believes its camera's optical frame is at joint angles ``q6`` (measured): the
+        nominal forward kinematics and the hand-eye calibration, errors included."""
+        return self.arm.fk(q6)["camera"] @ self.calibration.optical_T_believed
 
     def close(self) -> None:
         """Free the camera's GL context (a worker moving on to the next object)."""
@@ -110,6 +136,7 @@ class EpisodeContext:
     record: EpisodeRecord
     recorder: Any                                   # rig.episode.recorder.Recorder
     results: dict[str, Any] = field(default_factory=dict)
+    errors: dict[str, Any] = field(default_factory=dict)   # the error draws of this episode, for the record
 
     @property
     def config(self) -> Config:

@@ -3,9 +3,10 @@
 - **Held**: both pads touch the object with a normal force of at least :data:`HOLD_FORCE_N` each.
 - **Success** (after the lift): held, the gripper not fully closed (pad gap at least :data:`MIN_GAP_M`), and the
   object's centre of mass rose by at least :data:`LIFT_FRACTION` of the lift.
-- **Stable** (after the stability test, ``rig.episode.phases.shake``): held at every check, every
-  :data:`CHECK_PERIOD_S` of sim time, and the object's motion relative to the ``tcp`` below
-  ``protocol.slip_threshold_mm``.
+- **Stable** (after the stability test, ``rig.episode.phases.shake``): the object stayed secure: no contact
+  loss longer than ``protocol.contact_loss_s``, still held at the end, and its motion relative to the ``tcp``
+  below ``protocol.slip_threshold_mm`` and ``protocol.pivot_threshold_deg`` (checked every
+  :data:`CHECK_PERIOD_S` of sim time).
 - **Invalid**: a MuJoCo warning or a non-finite state, or the object leaving the scene (below the table or
   beyond 2 m): :func:`check_physics` raises :class:`EpisodeInvalid` with the reason.
 """
@@ -46,6 +47,13 @@ def object_in_tcp(scene) -> np.ndarray:
     w_T_tcp = scene.world_T_site(scene.tcp_site_id)
     com_w = scene.data.xipos[scene.object_body_id]
     return (T_inv(w_T_tcp) @ np.append(com_w, 1.0))[:3]
+
+
+def object_R_in_tcp(scene) -> np.ndarray:
+    """The object's orientation in the tcp frame (3x3)."""
+    R_tcp = scene.data.site_xmat[scene.tcp_site_id].reshape(3, 3)
+    R_obj = scene.data.xmat[scene.object_body_id].reshape(3, 3)
+    return R_tcp.T @ R_obj
 
 
 def held(gripper, scene) -> tuple[bool, float]:

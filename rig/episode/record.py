@@ -73,6 +73,11 @@ class EpisodeRecord:
     camera_pose: dict = _f("pose", contract=False, doc="the wrist camera's optical frame at the scan")
     grip_force_setting_n: float = _f("number", contract=False, doc="the commanded grip force, N")
     protocol: str = _f("string", contract=False, doc="the protocol preset (paper | web)")
+    calibration_seed: int = _f("integer", contract=False,
+                               doc="the seed of the rig's calibration errors (the campaign seed; 0 for a trial)")
+    errors: dict = _f("object", contract=False,
+                      doc="the reality-gap model's draws: the rig's calibration errors, this episode's camera"
+                          " pose error, grip force, pad friction and contact patches, pivot and contact loss")
     candidates_exhausted: bool = _f("boolean", contract=False, omit_none=True,
                                     doc="fewer candidates because every observed point was sampled")
     object_detected: bool = _f("boolean", contract=False, omit_none=True,
@@ -128,6 +133,8 @@ def _is_kind(value: Any, kind: str) -> bool:
         return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
     if kind == "boolean":
         return isinstance(value, bool)
+    if kind == "object":
+        return isinstance(value, dict)
     if kind == "pose":
         return (isinstance(value, dict) and set(value) == {"position", "orientation"}
                 and _numbers(value["position"], 3) and _numbers(value["orientation"], 4))

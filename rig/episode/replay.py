@@ -31,7 +31,8 @@ def replay_file(path) -> tuple[bool, list[str]]:
     for key in ("object", "attempt", "placement", "scan_index", "seed", "success_ratio_before"):
         if key not in rec:
             raise InputError(f"{path}: the episode record has no {key!r}")
-    runner = EpisodeRunner(cfg, rec["object"], record_streams=False)
+    runner = EpisodeRunner(cfg, rec["object"], record_streams=False,
+                           calibration_seed=int(rec.get("calibration_seed") or 0))
     kwargs = {}
     if rec.get("pool") == "given":
         if not rec.get("grasp_pose"):

@@ -52,9 +52,9 @@ class EpisodeRunner:
     """
 
     def __init__(self, config: Config, object_name: str, record_streams: bool = True,
-                 phases: tuple = protocol_phases.PROTOCOL):
+                 phases: tuple = protocol_phases.PROTOCOL, calibration_seed: int = 0):
         self.config = config
-        self.rig = Rig(config, object_name)
+        self.rig = Rig(config, object_name, calibration_seed=calibration_seed)
         self.record_streams = record_streams
         self.phases = tuple(phases)
         self.last_timings: dict[str, dict[str, float]] = {}
@@ -92,7 +92,7 @@ class EpisodeRunner:
             attempt=int(spec.attempt), placement=spec.placement, scan_index=int(spec.scan_index),
             seed=int(spec.seed), n_candidates=0, success_ratio_before=float(spec.success_ratio_before),
             sim_time_s=0.0, wall_time_s=0.0, replacements=0, placement_tries=0, grip_force_setting_n=force,
-            protocol=cfg.protocol.preset)
+            protocol=cfg.protocol.preset, calibration_seed=rig.calibration.seed)
         return EpisodeContext(rig=rig, spec=spec, force_n=force, rngs=draw_generators(spec.seed), record=rec,
                               recorder=Recorder(enabled=record_streams))
 
@@ -138,6 +138,7 @@ class EpisodeRunner:
             recorder.phase(sc.data.time, "invalid", reason)
         finally:
             sc.step_hooks.remove(recorder.on_step)
+        rec.errors = {"calibration": self.rig.calibration.to_json(), **ctx.errors}
         rec.final_object_pose = pose_dict(sc.world_T_object())
         rec.sim_time_s = round(float(sc.data.time), 6)
         rec.wall_time_s = round(time.perf_counter() - wall0, 4)
@@ -171,6 +172,7 @@ class EpisodeRunner:
             raise EpisodeInvalid(ctx.record.invalid)
         scan = ctx.result("scan")
         return {"capture": scan.capture, "cloud": scan.cloud, "processed": scan.processed,
+                "world_T_optical": scan.world_T_optical,
                 "world_T_object": T_from_pose_dict(ctx.record.object_pose)}
 
     def preview_placement(self, seed: int, placement: str, scan_index: int = 0) -> np.ndarray:

@@ -8,11 +8,12 @@ The procedure is the one of Gualtieri et al. 2016 (GPD; facts §6), all numbers 
    normals. Normals are the caller's (outward, e.g. from :mod:`rig.sensing.cloud`) or, if None, estimated here from the
    neighbours within ``normal_radius_m`` (0.03 m, facts §6) and flipped toward ``camera_position`` (or, without
    one, away from the cloud's centroid).
-2. **Hidden sides** (``support_walls``, needs the table plane). A single view sees an object's top and one or
+2. **Hidden sides** (``hidden_sides``, needs the table plane). A single view sees an object's top and one or
    two sides; GPD's collision test would then let fingers pass through the unseen rest of the object. Prior:
    what stands on the table fills the space under its top view. The cloud's footprint (6 mm cells, holes
    closed) is extruded down to the table: virtual points on its unseen boundary, every 6 mm, with horizontal
-   outward normals (:func:`support_walls`). They count as obstacles like seen points, and as contacts with
+   outward normals (:func:`support_walls`). With ``"walls"`` they count as obstacles like seen points, and
+   with ``"prior"`` (the default) or ``"walls"`` as contacts with
    their score capped by ``hidden_side_prior`` (below). Samples are taken from seen points only.
 3. **Samples.** Seen voxel points in the order of one ``rng.permutation``, ``num_samples`` (500) at a time; a
    further batch is searched only while fewer than ``n_candidates`` distinct hands were found.
@@ -362,6 +363,7 @@ def _search_chunk(vox: np.ndarray, vn: np.ndarray, virtual: np.ndarray, tree: cK
     ~1e-8 m); ``table_z`` is in the same centred coordinates.
     """
     S = idx.size
+    walls_block = cfg.hidden_sides == "walls"
     nrm, binormal, axis = _frames(vox, vn, tree, idx, cfg.frame_radius_m)
     p = vox[idx]
     # entries: voxel point qi in the (inflated) slab of sample si, within the hand's reach (float32)
@@ -408,10 +410,11 @@ def _search_chunk(vox: np.ndarray, vn: np.ndarray, virtual: np.ndarray, tree: cK
         # only points that can touch a hand: not beyond the deepest fingertip, inside the profile's y range
         r = np.flatnonzero((x <= np.float32(hand.depth) + rho) & (y >= y_lo) & (y < y_hi))
         xr, yr, sr = x[r], y[r], si[r]
+        solid = ~virtual[qi[r]] if not walls_block else np.ones(r.size, dtype=bool)   # obstacles
         # profile: smallest x per y bin per hand, each point grown into a ball of radius rho
         b = ((yr - y_lo) * inv_bin).astype(np.int64)
         prof = np.full(S * nb, np.inf, dtype=np.float32)
-        np.minimum.at(prof, sr * nb + b, xr - rho)
+        np.minimum.at(prof, (sr * nb + b)[solid], (xr - rho)[solid])
         prof = prof.reshape(S, nb)
         f_left = _windows(prof, hand, -half_od - hand.rho, -half_od + hand.fw + hand.rho)
         f_right = _windows(prof, hand, half_od - hand.fw - hand.rho, half_od + hand.rho)
@@ -446,10 +449,10 @@ def _search_chunk(vox: np.ndarray, vn: np.ndarray, virtual: np.ndarray, tree: cK
         in_f = (aye >= np.float32(hand.gap / 2) - rho) & (aye <= np.float32(half_od) + rho) & (xe < te + rho)
         in_b = (aye <= np.float32(half_od) + rho) & (xe < be + rho)
         hit = np.zeros(h_ok.size, dtype=bool)
-        hit[he[in_f | in_b]] = True
+        hit[he[(in_f | in_b) & solid[e]]] = True
         close = np.flatnonzero((xe >= be) & (xe <= te) & (aye < np.float32(hand.gap / 2)) & in_slab[r[e]])
         hc, yc, xc = he[close], ye[close], xe[close]
-        n_close = np.bincount(hc, minlength=h_ok.size)
+        n_close = np.bincount(hc[~virtual[qi[r[e[close]]]]], minlength=h_ok.size)   # seen points between the fingers
         y_min = np.full(h_ok.size, np.inf, dtype=np.float32)
         y_max = np.full(h_ok.size, -np.inf, dtype=np.float32)
         x_min = np.full(h_ok.size, np.inf, dtype=np.float32)
@@ -549,7 +552,7 @@ def generate_candidates(points: Any, normals: Any, cfg: CandidateConfig, rng: np
     n_seen = vox.shape[0]
     stats["voxels"] = n_seen
     stats["rho_m"] = rho
-    if table_z is not None and cfg.support_walls:
+    if table_z is not None and cfg.hidden_sides != "none":
         w_pts, w_nrm = support_walls(vox, table_z, 2.0 * cfg.voxel_m, 2.0 * cfg.voxel_m)
         vox, vn = np.concatenate([vox, w_pts]), np.concatenate([vn, w_nrm])
     virtual = np.arange(vox.shape[0]) >= n_seen

@@ -13,7 +13,9 @@ coefficient is ``mu mean|r|``. A flat face across the whole 22 x 37.5 mm pad giv
 cylinder's strip along the pad ~ 9.5 mm, across it ~ 5.7 mm; an edge or a corner ~ 1 mm.
 
 The patch is found after the gripper has closed: the object's surface (a fixed area-weighted sample of its
-visual mesh) within ``compliance_depth_mm`` of a pad's inner face, inside the pad's rectangle, facing the pad.
+visual mesh) inside the pad's rectangle and facing the pad, within ``compliance_depth_mm`` of the surface point
+nearest the pad's inner face (the collision hulls stand up to a few millimetres proud of the visual surface, so
+the depth is measured from the deepest touching point, not from the face).
 Uniform pressure is an assumption (a Hertzian profile would lower ``mean|r|`` by ~12%); the patch is not
 updated while the object moves in the grip.
 """
@@ -31,6 +33,7 @@ MATERIALS = ("pet", "hdpe", "pp", "cardboard", "tinplate", "glass")
 SURFACE_SAMPLES_PER_M2 = 2.0e6        # 2 points per mm^2 of object surface
 MAX_SURFACE_SAMPLES = 200_000
 _FACING_COS = 0.5                     # a surface point touches a pad only if its normal is within 60 deg of it
+_CONTACT_RANGE_M = 0.004              # the nearest facing surface point must be this close to the face
 
 
 def pad_friction(material: str, config: Config) -> float:
@@ -83,8 +86,13 @@ def pad_patch(samples: SurfaceSamples, world_T_object: np.ndarray, pad_centre: n
     d = rel @ inward
     u = rel @ pad_R[:, 0]
     w = rel @ pad_R[:, 2]
-    on = ((d >= -3.0 * depth_m) & (d <= depth_m) & (np.abs(u) <= pad_half_size[0]) & (np.abs(w) <= pad_half_size[2])
-          & (n @ inward <= -_FACING_COS))
+    facing = (np.abs(u) <= pad_half_size[0]) & (np.abs(w) <= pad_half_size[2]) & (n @ inward <= -_FACING_COS)
+    if not facing.any():
+        return Patch(0.0, 0.0, 0)
+    d_min = float(d[facing].min())
+    if d_min > _CONTACT_RANGE_M:
+        return Patch(0.0, 0.0, 0)
+    on = facing & (d <= d_min + depth_m)
     k = int(on.sum())
     if k == 0:
         return Patch(0.0, 0.0, 0)

@@ -38,7 +38,7 @@ def run(ctx: EpisodeContext) -> CandidatesResult:
         raise EpisodeInvalid("no object points in the scan after preprocessing")
     try:
         cands = generate_candidates(proc.points, proc.normals, ctx.config.candidates, ctx.rngs["candidates"],
-                                    camera_position=scan.capture.world_T_optical[:3, 3], table_z_m=0.0)
+                                    camera_position=scan.world_T_optical[:3, 3], table_z_m=0.0)
     except CandidateError as e:
         raise EpisodeInvalid(f"candidates: {e}") from None
     ctx.record.n_candidates = int(cands.n_found)

@@ -1,12 +1,13 @@
 """Phase ``lift``: a straight vertical tcp line up by ``lift_height_m``, a short settle, and the success
-label (:mod:`rig.episode.labels`). Preset ``web`` (the dataset page's variant, facts §1): after the lift the
-elbow turns so that the gripper points down, and success is judged there."""
+label (:mod:`rig.episode.labels`): the object rose with the gripper (judged after the lift) and is still held.
+Preset ``web`` (the dataset page's variant, facts §1): after the lift the elbow turns so that the gripper points
+down, and the object must still be held there."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
+from rig.config import shake_rates_rad
 from rig.episode.context import EpisodeContext, EpisodeInvalid
 from rig.episode.labels import LIFT_FRACTION, MIN_GAP_M, check_physics, held
 from rig.robot.arm import MotionError
@@ -41,15 +42,16 @@ def run(ctx: EpisodeContext) -> LiftResult:
         raise EpisodeInvalid(f"lift: {e}") from None
     arm.wait(SETTLE_S)
     check_physics(sc, "lift")
+    rise = float(sc.data.xipos[sc.object_body_id][2]) - z_obj0
+    lifted = rise >= LIFT_FRACTION * p.lift_height_m
     if p.preset == "web":
         delta = rig.planner.elbow_delta_pointing_down()
         if abs(delta) > 1e-3:
-            arm.rotate_joint("elbow_joint", delta, math.radians(p.shake_speed_deg_s),
-                             max_accel_rad_s2=math.radians(p.shake_accel_deg_s2))
+            speed, accel = shake_rates_rad(p)
+            arm.rotate_joint("elbow_joint", delta, speed, max_accel_rad_s2=accel)
             check_physics(sc, "elbow turn")
     is_held, f_mean = held(grip, sc)
-    rise = float(sc.data.xipos[sc.object_body_id][2]) - z_obj0
-    success = bool(is_held and grip.width_m() >= MIN_GAP_M and rise >= LIFT_FRACTION * p.lift_height_m)
+    success = bool(is_held and grip.width_m() >= MIN_GAP_M and lifted)
     ctx.record.success = success
     ctx.record.object_detected = bool(grip.object_detected())   # the real gripper's status bit, after the lift
     if not success:

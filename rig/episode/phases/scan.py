@@ -1,5 +1,10 @@
 """Phase ``scan``: the arm moves to scan pose ``scan_index`` (one of four, cycled; facts §1), one RGB-D
-capture of the wrist camera, the world-frame cloud and the paper's preprocessing (facts §2)."""
+capture of the wrist camera, the world-frame cloud and the paper's preprocessing (facts §2).
+
+The camera renders from its true pose; the cloud is back-projected from where the robot *believes* its camera
+is (nominal kinematics at the measured joint angles, the hand-eye calibration with its error:
+:meth:`rig.episode.context.Rig.believed_world_T_optical`), with the D435's stereo errors on the depth
+(:class:`rig.sensing.camera.StereoErrors`). Everything downstream (candidates, planning) sees only that."""
 
 from __future__ import annotations
 
@@ -11,7 +16,7 @@ import numpy as np
 from rig.episode.context import EpisodeContext, EpisodeInvalid
 from rig.episode.labels import check_physics
 from rig.frames import pose_dict
-from rig.sensing.camera import Capture, Cloud, backproject
+from rig.sensing.camera import Capture, Cloud, StereoErrors, backproject
 from rig.sensing.cloud import ProcessedCloud, preprocess
 
 NAME = "scan"
@@ -21,8 +26,9 @@ MOVE_ACCEL_RAD_S2 = 6.0                # ... with a firm acceleration (URScript 
 
 @dataclass(frozen=True)
 class ScanResult:
-    capture: Capture                 # RGB, depth, the camera pose the cloud was computed with
-    cloud: Cloud                     # the whole back-projected frame, world coordinates
+    capture: Capture                 # RGB, depth, the camera's true pose
+    world_T_optical: np.ndarray      # the believed camera pose the cloud was computed with
+    cloud: Cloud                     # the whole back-projected frame, (believed) world coordinates
     processed: ProcessedCloud        # the paper's preprocessing: object points with normals
     time_s: float                    # sim time of the capture
     capture_wall_s: float            # wall time of capture + back-projection + preprocessing
@@ -46,14 +52,23 @@ def run(ctx: EpisodeContext) -> ScanResult:
     move_via(ctx, via + [pose.q])
     check_physics(sc, "scan move")
     t0 = time.perf_counter()
-    cap = rig.camera.capture(sc.data, ctx.rngs["camera"])
-    ctx.record.camera_pose = pose_dict(cap.world_T_optical)
-    cloud = backproject(cap.depth_m, cap.intrinsics, cap.world_T_optical, cap.rgb)
+    e = ctx.config.errors
+    stereo = StereoErrors(disparity_bias_px=rig.calibration.disparity_bias_px, correlated_px=e.disparity_correlated_px,
+                          correlation_px=e.disparity_correlation_px, edge_flying=e.edge_flying)
+    cap = rig.camera.capture(sc.data, ctx.rngs["camera"], stereo=stereo)
+    believed = rig.believed_world_T_optical(rig.arm.q())
+    ctx.record.camera_pose = pose_dict(believed)
+    ctx.errors["camera_pose_true"] = pose_dict(cap.world_T_optical)
+    err = np.linalg.inv(cap.world_T_optical) @ believed
+    ctx.errors["camera_error_mm"] = round(1000 * float(np.linalg.norm(err[:3, 3])), 3)
+    ctx.errors["camera_error_deg"] = round(float(np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1) / 2,
+                                                                               -1, 1)))), 4)
+    cloud = backproject(cap.depth_m, cap.intrinsics, believed, cap.rgb)
     proc = preprocess(cloud.points, cloud.colors, ctx.config.cloud, ctx.rngs["cloud"])
     rig.planner.perceive(proc.points)            # from now on the planner knows the object as it was seen
     t_s = float(sc.data.time)
     ctx.recorder.camera_pose(t_s, cap.world_T_optical)
-    return ScanResult(capture=cap, cloud=cloud, processed=proc, time_s=t_s,
+    return ScanResult(capture=cap, world_T_optical=believed, cloud=cloud, processed=proc, time_s=t_s,
                       capture_wall_s=time.perf_counter() - t0,
                       message=f"scan pose {spec.scan_index}: {len(cloud.points)} points, {len(proc.points)} "
                               f"after preprocessing")

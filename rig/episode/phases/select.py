@@ -44,8 +44,9 @@ def run(ctx: EpisodeContext) -> SelectResult:
             plans[id(T)] = pl
         return pl is not None
 
-    sel = select_grasp(cands.candidates, ctx.spec.success_ratio_before, ctx.config.protocol, ctx.rngs["select"],
-                       is_feasible=feasible)
+    p = ctx.config.protocol
+    ratio = 0.0 if p.selection == "top" else ctx.spec.success_ratio_before   # "top": the rule switched off
+    sel = select_grasp(cands.candidates, ratio, p, ctx.rngs["select"], is_feasible=feasible)
     if sel is None:
         raise EpisodeInvalid("no reachable pick in the pool")
     w_T_g = sel.world_T_grasp

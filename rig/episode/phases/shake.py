@@ -1,10 +1,14 @@
 """Phase ``shake``, the stability test (after a success only; facts §1): ``wrist_3_joint`` to +90 deg, back,
-to -90 deg, back, at ``shake_speed_deg_s`` (preset ``web``: ``elbow_joint`` by 90 deg and back).
+to -90 deg, back (preset ``web``: ``elbow_joint`` by 90 deg and back), at the ``shake_profile``'s speed (the
+paper gives none; default URScript's movej defaults, 1.05 rad/s and 1.4 rad/s^2).
 
-**Stable** = still held (both pads in contact, force >= ``HOLD_FORCE_N``) at every check, every
-``CHECK_PERIOD_S`` of sim time, and the object's motion relative to the ``tcp`` below ``slip_threshold_mm``.
-``slip_mm`` = the largest displacement of the object's centre of mass in the ``tcp`` frame during the test;
-``grip_force_n`` = the mean pad normal force (mean of the two pads) over the lifted phases.
+**Stable** = the object stayed secure in the hand (the real label, facts §1): through the test and the settle
+after it, neither pad lost contact (force below ``HOLD_FORCE_N``) for longer than ``contact_loss_s`` (a
+momentary dip, contact switching between collision hulls, is not a drop), both pads still hold it at the end,
+the object's centre of mass moved less than ``slip_threshold_mm`` and the object turned less than
+``pivot_threshold_deg`` relative to the ``tcp`` (checks every ``CHECK_PERIOD_S`` of sim time).
+``slip_mm`` = that largest displacement; ``grip_force_n`` = the mean pad normal force (mean of the two pads)
+over the lifted phases.
 """
 
 from __future__ import annotations
@@ -14,17 +18,22 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rig.config import shake_rates_rad
 from rig.episode.context import EpisodeContext, EpisodeInvalid
-from rig.episode.labels import CHECK_PERIOD_S, check_physics, held, object_in_tcp
+from rig.episode.labels import CHECK_PERIOD_S, check_physics, held, object_in_tcp, object_R_in_tcp
+from rig.frames import rotation_angle_deg
 
 NAME = "shake"
+SETTLE_S = 0.3              # hold still after the last turn before the final "still held" check
 
 
 @dataclass(frozen=True)
 class ShakeResult:
     stable: bool
     slip_mm: float
-    held_throughout: bool
+    pivot_deg: float
+    longest_contact_loss_s: float
+    held_at_end: bool
     joint: str
     moves_rad: tuple
     message: str
@@ -36,20 +45,28 @@ def run(ctx: EpisodeContext) -> ShakeResult:
     sc, arm, grip = rig.scene, rig.arm, rig.gripper
     forces = list(ctx.result("lift").forces_n)
     rel0 = object_in_tcp(sc)
-    state = {"held": True, "slip": 0.0, "t": -1.0}
+    R0 = object_R_in_tcp(sc)
+    state = {"slip": 0.0, "pivot": 0.0, "t": -1.0, "lost_since": None, "longest_loss": 0.0}
 
     def monitor(_scene) -> None:
-        if sc.data.time - state["t"] < CHECK_PERIOD_S - 1e-9:
+        t = float(sc.data.time)
+        if t - state["t"] < CHECK_PERIOD_S - 1e-9:
             return
-        state["t"] = sc.data.time
+        state["t"] = t
         h, f = held(grip, sc)
         forces.append(f)
-        state["held"] &= h
+        if h:
+            state["lost_since"] = None
+        else:
+            if state["lost_since"] is None:
+                state["lost_since"] = t
+            state["longest_loss"] = max(state["longest_loss"], t - state["lost_since"] + CHECK_PERIOD_S)
         state["slip"] = max(state["slip"], float(np.linalg.norm(object_in_tcp(sc) - rel0)))
+        state["pivot"] = max(state["pivot"], rotation_angle_deg(R0.T @ object_R_in_tcp(sc)))
 
     sc.step_hooks.append(monitor)
     try:
-        speed = math.radians(p.shake_speed_deg_s)
+        speed, accel = shake_rates_rad(p)
         ang = math.radians(p.shake_angle_deg)
         if p.preset == "web":
             joint, moves = "elbow_joint", (ang, -ang)
@@ -63,16 +80,23 @@ def run(ctx: EpisodeContext) -> ShakeResult:
         if any(not lo <= v + sum(moves[:k + 1]) <= hi for k in range(len(moves))):
             raise EpisodeInvalid(f"no room for the stability test on {joint} (at {math.degrees(v):.0f} deg)")
         for delta in moves:
-            arm.rotate_joint(joint, delta, speed, max_accel_rad_s2=math.radians(p.shake_accel_deg_s2))
+            arm.rotate_joint(joint, delta, speed, max_accel_rad_s2=accel)
             check_physics(sc, "shake")
+        arm.wait(SETTLE_S)
     finally:
         sc.step_hooks.remove(monitor)
-    slip_mm = 1000.0 * state["slip"]
-    stable = bool(state["held"] and slip_mm <= p.slip_threshold_mm)
+    held_at_end, _ = held(grip, sc)
+    slip_mm, pivot = 1000.0 * state["slip"], state["pivot"]
+    loss = state["longest_loss"]
+    stable = bool(held_at_end and loss <= p.contact_loss_s + 1e-9 and slip_mm <= p.slip_threshold_mm
+                  and pivot <= p.pivot_threshold_deg)
     rec = ctx.record
     rec.stable, rec.slip_mm = stable, round(slip_mm, 3)
     rec.grip_force_n = round(float(np.mean(forces)), 3) if forces else None
-    return ShakeResult(stable=stable, slip_mm=slip_mm, held_throughout=bool(state["held"]), joint=joint,
-                       moves_rad=tuple(moves),
+    ctx.errors["pivot_deg"] = round(pivot, 3)
+    ctx.errors["longest_contact_loss_s"] = round(loss, 3)
+    return ShakeResult(stable=stable, slip_mm=slip_mm, pivot_deg=pivot, longest_contact_loss_s=loss,
+                       held_at_end=bool(held_at_end), joint=joint, moves_rad=tuple(moves),
                        message=f"{joint} {' '.join(f'{math.degrees(m):+.0f}' for m in moves)} deg: "
-                               f"slip {slip_mm:.1f} mm, held {state['held']}, stable {stable}")
+                               f"slip {slip_mm:.1f} mm, pivot {pivot:.1f} deg, contact lost for at most "
+                               f"{loss:.2f} s, held at the end {bool(held_at_end)}, stable {stable}")
