@@ -175,10 +175,12 @@ class ProtocolConfig:
                                  " cloud, as the real rig; or the true object (an oracle, for ablations)")
     lift_height_m: float = _f(0.15, 0.01, 0.5, doc="lift to the test height (§1: 15 cm)")
     shake_angle_deg: float = _f(90.0, 0.0, 180.0, doc="wrist rotation of the stability test (§1)")
-    shake_profile: str = _f("urscript", choices=("urscript", "peak", "custom"),
-                            doc="speed of the stability test's turns (the paper gives none): urscript = movej's"
-                                " defaults 1.05 rad/s, 1.4 rad/s^2 (§3); peak = the UR5's 180 deg/s at"
-                                " 720 deg/s^2; custom = shake_speed_deg_s and shake_accel_deg_s2")
+    shake_profile: str = _f("moveit", choices=("moveit", "urscript", "peak", "custom"),
+                            doc="speed of the stability test's turns (the paper gives none): moveit = MoveIt's"
+                                " default scaling 1.0 on ur5_moveit_config's wrist limits, 3.2 rad/s and"
+                                " 3.2 rad/s^2, as the same author's public UR5 collection code ran (§3);"
+                                " urscript = movej's defaults 1.05 rad/s, 1.4 rad/s^2; peak = the UR5's"
+                                " 180 deg/s at 720 deg/s^2; custom = shake_speed_deg_s and shake_accel_deg_s2")
     shake_speed_deg_s: float = _f(180.0, 1.0, math.degrees(specs.UR5_MAX_JOINT_SPEED_RAD_S),
                                   doc="peak wrist speed of the stability test with shake_profile = custom")
     shake_accel_deg_s2: float = _f(720.0, 10.0, 3000.0,
@@ -420,6 +422,8 @@ def config_from_toml(text: str, source: str = "config") -> Config:
 
 def shake_rates_rad(p: ProtocolConfig) -> tuple[float, float]:
     """(peak speed rad/s, acceleration rad/s^2) of the stability test's turns for ``p.shake_profile``."""
+    if p.shake_profile == "moveit":
+        return min(specs.MOVEIT_WRIST_SPEED_RAD_S, specs.UR5_MAX_JOINT_SPEED_RAD_S), specs.MOVEIT_WRIST_ACCEL_RAD_S2
     if p.shake_profile == "urscript":
         return specs.URSCRIPT_MOVEJ_SPEED_RAD_S, specs.URSCRIPT_MOVEJ_ACCEL_RAD_S2
     if p.shake_profile == "peak":

@@ -48,7 +48,8 @@ def test_standalone_model_mass_and_names():
     assert sum(m.body_mass) == pytest.approx(0.925, abs=1e-6)          # facts §4
     for name in ("left_pad", "right_pad"):
         g = m.geom(name)
-        assert g.type[0] == mujoco.mjtGeom.mjGEOM_BOX
+        # one soft-finger contact per pad (an ellipsoid; a box gets a contact at each corner)
+        assert g.type[0] == mujoco.mjtGeom.mjGEOM_ELLIPSOID
         # 22 mm wide x 37.5 mm long (facts §4); torsional friction on; silicone-like friction
         assert 2 * g.size[0] == pytest.approx(0.022) and 2 * g.size[2] == pytest.approx(0.0375)
         assert g.condim[0] >= 4 and g.friction[0] >= 1.0 and g.friction[1] > 0

@@ -36,9 +36,11 @@
       <default class="2f85_collision">
         <geom type="box" contype="2" conaffinity="1" group="3" density="0" condim="3"
               friction="0.6 0.005 0.0001" rgba="0.8 0.5 0.5 0.4"/>
-        <!-- silicone pad: one box per finger, condim 4 = torsional friction (facts §4) -->
+        <!-- silicone pad, one soft-finger contact per finger: an ellipsoid with the pad's 22 x 37.5 x 8 mm
+             extents (facts §4), which MuJoCo's multi-point convex collision does not split into contacts at
+             the pad's corners; condim 4 = torsional friction, set from the contact patch by the rig -->
         <default class="2f85_pad">
-          <geom condim="4" friction="1.0 0.01 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"
+          <geom type="ellipsoid" condim="4" friction="1.0 0.01 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"
                 priority="1" rgba="0.2 0.2 0.2 1"/>
         </default>
       </default>
