@@ -42,6 +42,45 @@ def _float(text: str) -> float:
     return v
 
 
+def _port(text: str) -> int:
+    v = _nonneg_int(text)
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port (1..65535)")
+    return v
+
+
+def _add_live_arguments(p: argparse.ArgumentParser, per_worker: bool) -> None:
+    g = p.add_argument_group("live view (Foxglove WebSocket; Foxglove, or Lichtblick 1.22.1 or later)")
+    g.add_argument("--live", action="store_true",
+                   help="serve the episode stream while it is simulated, at ws://HOST:PORT (off by default)")
+    g.add_argument("--live-port", type=_port, default=None,
+                   help="port (default 8765" + ("; local worker k serves port + k)" if per_worker else ")"))
+    g.add_argument("--live-host", default=None,
+                   help="address to listen on (default 127.0.0.1; another is reachable from the network and the "
+                        "stream is unauthenticated)")
+    g.add_argument("--live-speed", type=_float, default=None,
+                   help="simulated seconds per wall second (default 1: the real rig's pace; 0: as fast as it runs)")
+
+
+def _live_options(a, ports: int = 1):
+    """The live view's options from the command line (None when off); warns on stderr when the address is
+    reachable from other machines. The server itself says where it serves once it has started."""
+    given = [flag for flag, v in (("--live-port", a.live_port), ("--live-host", a.live_host),
+                                  ("--live-speed", a.live_speed)) if v is not None]
+    if not a.live:
+        if given:
+            raise InputError(f"{given[0]}: needs --live")
+        return None
+    from rig.io.live import DEFAULT_HOST, DEFAULT_PORT, check_live_options, is_loopback
+    opts = check_live_options(a.live_host if a.live_host is not None else DEFAULT_HOST,
+                              a.live_port if a.live_port is not None else DEFAULT_PORT,
+                              a.live_speed if a.live_speed is not None else 1.0, ports)
+    if not is_loopback(opts.host):
+        print(f"warning: --live-host {opts.host}: the live stream is unauthenticated and unencrypted; anyone who "
+              f"can reach this address can watch it", file=sys.stderr)
+    return opts
+
+
 def build_parser() -> argparse.ArgumentParser:
     # argparse exits 2 with ``collect.py: error: ...`` on bad arguments, as CONTRACT allows
     p = argparse.ArgumentParser(prog="collect.py", description="The simulated Supermarket-6DoF collection rig "
@@ -61,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
     r.add_argument("--config", default=None, help="TOML configuration file")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_live_arguments(r, per_worker=True)
 
     t = sub.add_parser("trial", help="one episode; prints its record as one JSON line")
     t.add_argument("--object", required=True, help="object name or id")
@@ -72,6 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--frame", choices=("world", "object"), default="world", help="frame of --grasp")
     t.add_argument("--out", default=None, help="write the episode MCAP here")
     t.add_argument("--config", default=None, help="TOML configuration file")
+    _add_live_arguments(t, per_worker=False)
 
     c = sub.add_parser("check", help="validate a campaign against the protocol")
     c.add_argument("dir")
@@ -91,6 +132,9 @@ def build_parser() -> argparse.ArgumentParser:
     oi.add_argument("--mass", type=_float, required=True, help="mass, kg")
     oi.add_argument("--scale", type=_float, default=1.0, help="scale to metres (0.001 for millimetres)")
     oi.add_argument("--force", action="store_true", help="replace an existing object of that name")
+    oi.add_argument("--material", default=None,
+                    help="the surface the gripper's pads touch: pet, hdpe, pp, cardboard, tinplate or glass "
+                         "(default pp)")
 
     rep = sub.add_parser("report", help="per-object table and the success-vs-stable plot")
     rep.add_argument("dir")
@@ -99,6 +143,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("dir")
     e.add_argument("--format", required=True, choices=("supermarket6dof",))
     e.add_argument("--to", required=True)
+
+    v = sub.add_parser("view", help="the grasp-evaluation environment in dm_control's interactive viewer "
+                                    "(needs a display; writes nothing)")
+    v.add_argument("--object", required=True, help="object name or id")
+    v.add_argument("--seed", type=_nonneg_int, default=0, help="the environment's seed (default 0)")
+    v.add_argument("--config", default=None, help="TOML configuration file")
 
     b = sub.add_parser("bench", help="timing of the episode phases against the physics floor")
     b.add_argument("--episodes", type=_pos_int, default=5)
@@ -113,18 +163,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _cmd_run(a) -> int:
     from rig.campaign.runner import CampaignSpec, run_campaign
+    if a.live and a.backend == "ray":
+        raise InputError("--live: not with --backend ray (its workers may run on other machines)")
     spec = CampaignSpec.from_args(objects=a.objects, attempts=a.attempts, upright=a.upright, seed=a.seed,
                                   config_path=a.config, out=a.out)
+    live = _live_options(a, ports=max(1, min(a.workers, len(spec.objects))))
     summary = run_campaign(spec, workers=a.workers, backend=a.backend, ray_address=a.ray_address,
-                           resume=a.resume, progress=not a.no_progress)
+                           resume=a.resume, progress=not a.no_progress, live=live)
     print(json.dumps(summary["total"]))
     return 0
 
 
 def _cmd_trial(a) -> int:
     from rig.episode.runner import run_trial
+    live = _live_options(a)
     record = run_trial(object_spec=a.object, placement=a.placement, seed=a.seed, scan=a.scan, force_n=a.force,
-                       grasp=a.grasp, frame=a.frame, out=a.out, config_path=a.config)
+                       grasp=a.grasp, frame=a.frame, out=a.out, config_path=a.config, live=live)
     print(json.dumps(record))
     return 0
 
@@ -160,7 +214,8 @@ def _cmd_objects(a) -> int:
             print(json.dumps(s))
         return 0
     if a.objects_command == "import":
-        print(json.dumps(objects.import_mesh(a.mesh, a.name, a.mass, scale=a.scale, force=a.force)))
+        print(json.dumps(objects.import_mesh(a.mesh, a.name, a.mass, scale=a.scale, force=a.force,
+                                             material=a.material)))
         return 0
     raise InputError(f"unknown objects action {a.objects_command!r}")
 
@@ -179,6 +234,12 @@ def _cmd_export(a) -> int:
     return 0
 
 
+def _cmd_view(a) -> int:
+    from rig.view import run_view
+    run_view(a.object, seed=a.seed, config_path=a.config)
+    return 0
+
+
 def _cmd_bench(a) -> int:
     from rig.bench import run_bench
     result = run_bench(episodes=a.episodes, object_name=a.object, campaign=a.campaign, objects=a.objects)
@@ -191,7 +252,8 @@ def _cmd_bench(a) -> int:
 
 
 COMMANDS = {"run": _cmd_run, "trial": _cmd_trial, "check": _cmd_check, "replay": _cmd_replay,
-            "objects": _cmd_objects, "report": _cmd_report, "export": _cmd_export, "bench": _cmd_bench}
+            "objects": _cmd_objects, "report": _cmd_report, "export": _cmd_export, "bench": _cmd_bench,
+            "view": _cmd_view}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -67,7 +67,6 @@ def run(ctx: EpisodeContext) -> ScanResult:
     proc = preprocess(cloud.points, cloud.colors, ctx.config.cloud, ctx.rngs["cloud"])
     rig.planner.perceive(proc.points)            # from now on the planner knows the object as it was seen
     t_s = float(sc.data.time)
-    ctx.recorder.camera_pose(t_s, cap.world_T_optical)
     return ScanResult(capture=cap, world_T_optical=believed, cloud=cloud, processed=proc, time_s=t_s,
                       capture_wall_s=time.perf_counter() - t0,
                       message=f"scan pose {spec.scan_index}: {len(cloud.points)} points, {len(proc.points)} "
