@@ -187,7 +187,8 @@ def test_the_export_reads_the_way_the_datasets_loaders_read_it(retried, tmp_path
             assert np.allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-4)
             # the workspace crop of the paper's preprocessing, table removed
             assert (pts[:, 0] >= -0.7 - 1e-6).all() and (pts[:, 0] <= -0.3 + 1e-6).all()
-            assert pts[:, 2].min() > 0.0
+            # above the table, up to the perception error (the cloud is in the believed world frame)
+            assert pts[:, 2].min() > -0.03 and np.median(pts[:, 2]) > 0.0
     assert sorted(p.name for p in (out / "grasp_ds").iterdir()) == sorted(
         ["json_files", "rgb_images", "depth_images", "point_clouds", "point_clouds_processed"])
     assert Path(directory, "json_files", str(OBJECT_ID), "0").is_file()
