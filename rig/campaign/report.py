@@ -4,8 +4,9 @@ Reads only the configuration and the journal, and refuses (exit 2) a campaign th
 journal line (naming the file and the line) or records that break the protocol's rules (``check`` lists them);
 an interrupted campaign is reported, with the attempts it lacks named. Both files are written atomically.
 ``report.md``: per object the attempts, valid attempts, successes, stable successes and
-successes that failed the stability test (counts and rates), the totals, and the real dataset's figures for
-comparison (facts §1: 834 / 1500 successes, 592 stable, 16% success-but-unstable). ``success_vs_stable.png``: the
+successes that failed the stability test (counts and rates), the totals, and the campaign's aggregates against the
+real dataset's (:mod:`rig.campaign.aggregates`: the rates with 95% intervals, the top pool's success, the share of
+bottom-pool picks, instability by mass). ``success_vs_stable.png``: the
 success rate and stable rate per object, side by side, like the paper's figure.
 """
 
@@ -17,9 +18,6 @@ from rig.campaign.check import readable_campaign
 from rig.campaign.journal import summarize
 from rig.errors import InputError
 from rig.io.atomic import atomic_path, atomic_write
-
-REAL_DATASET = {"attempts": 1500, "success": 834, "stable": 592}  # facts §1
-
 
 def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.1f}%"
@@ -47,11 +45,10 @@ def write_report(directory: Path) -> list[Path]:
     t = s["total"]
     lines.append(f"| **total** | {t['attempts']} | {t['valid']} | {t['success']} | {t['stable']} | "
                  f"{t['success_not_stable']} | {_pct(t['success_rate'])} | {_pct(t['stable_rate'])} |")
-    rd = REAL_DATASET
-    lines += ["", "Real Supermarket-6DoF dataset for comparison: "
-              f"{rd['attempts']} attempts, {rd['success']} successes ({100 * rd['success'] / rd['attempts']:.1f}%), "
-              f"{rd['stable']} stable ({100 * rd['stable'] / rd['attempts']:.1f}%), "
-              f"{100 * (rd['success'] - rd['stable']) / rd['attempts']:.0f}% success but not stable.", ""]
+    from rig.campaign.aggregates import aggregates, comparison_lines
+    from rig.model.objects import catalog
+    masses = {row["name"]: float(row["mass_kg"]) for row in catalog()}
+    lines += [""] + comparison_lines(aggregates(records, masses))
     if gaps["missing"]:
         n_miss = sum(len(v) for v in gaps["missing"].values())
         lines += [f"**Incomplete campaign**: {n_miss} attempt(s) not run yet (" + "; ".join(

@@ -166,7 +166,10 @@ def _write(directory, camp, records, root, read_episode, scan_streams, episode_p
                 raise InputError(f"{path}: {prob}")
             scan = scan_streams(ep, path)
             T_from_pose_dict(r["grasp_pose"])  # a malformed pose fails here, not in a user's loader
-            world_T_opt = np.asarray(scan["world_T_optical"], float)
+            # the camera pose the robot believed (the one its cloud was computed with), as the real dataset holds
+            # its calibrated transform; files without it (0.1.0) give the frame tree's
+            world_T_opt = (T_from_pose_dict(r["camera_pose"]) if r.get("camera_pose")
+                           else np.asarray(scan["world_T_optical"], float))
             R_link = world_T_opt[:3, :3] @ OPTICAL_R_CAMERA_LINK
             q_xyzw = wxyz_to_xyzw(mat_to_quat_wxyz(R_link))
             t_ns = int(scan.get("image_log_time_ns", 0))
