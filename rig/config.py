@@ -218,15 +218,15 @@ class ErrorsConfig:
 
     preset: str = _f("calibrated", choices=("calibrated", "ideal"),
                      doc="calibrated = the magnitudes below; ideal = all 0 (any given explicitly still applies)")
-    hand_eye_translation_mm: float = _f(3.0, 0.0, 50.0,
+    hand_eye_translation_mm: float = _f(5.0, 0.0, 50.0,
                                         doc="RMS of the hand-eye calibration's translation error (easy_handeye on"
                                             " a UR arm: 1-8 mm; per campaign)")
-    hand_eye_rotation_deg: float = _f(0.5, 0.0, 10.0,
+    hand_eye_rotation_deg: float = _f(1.0, 0.0, 10.0,
                                       doc="RMS of its rotation error (0.2-1.5 deg; per campaign)")
-    link_offset_mm: float = _f(0.5, 0.0, 10.0,
+    link_offset_mm: float = _f(0.75, 0.0, 10.0,
                                doc="sigma per axis of each UR5 link frame's offset between the true arm and the"
                                    " nominal model the planner uses (estimate; per campaign)")
-    joint_offset_deg: float = _f(0.05, 0.0, 5.0,
+    joint_offset_deg: float = _f(0.075, 0.0, 5.0,
                                  doc="sigma of each UR5 joint's zero offset (estimate; per campaign)")
     disparity_bias_px: float = _f(0.1, 0.0, 2.0,
                                   doc="sigma of the camera unit's disparity offset: the D435's <2% at 2 m is"
@@ -261,13 +261,13 @@ class ContactConfig:
     """
 
     pad_model: str = _f("materials", choices=("materials", "fixed"), doc="see the class docstring")
-    mu_pet: float = _f(0.8, 0.05, 3.0, doc="silicone on PET (glossy bottle): estimate 0.5-1.1")
-    mu_hdpe: float = _f(0.6, 0.05, 3.0, doc="silicone on HDPE (waxy squeeze bottle): estimate 0.35-0.9")
-    mu_pp: float = _f(0.6, 0.05, 3.0, doc="silicone on PP (tubs, caps): estimate 0.35-0.9")
-    mu_cardboard: float = _f(0.7, 0.05, 3.0, doc="silicone on printed or varnished cardboard: estimate 0.45-0.9")
-    mu_tinplate: float = _f(0.6, 0.05, 3.0, doc="silicone on a lacquered tinplate can: estimate 0.35-0.9")
-    mu_glass: float = _f(0.9, 0.05, 3.0, doc="silicone on clean glass: estimate 0.6-1.2")
-    pad_wear: float = _f(0.85, 0.3, 1.0, doc="factor on every pad friction: dust and skin oil on pads used for"
+    mu_pet: float = _f(0.5, 0.05, 3.0, doc="silicone on PET (glossy bottle): estimate 0.5-1.1")
+    mu_hdpe: float = _f(0.35, 0.05, 3.0, doc="silicone on HDPE (waxy squeeze bottle): estimate 0.35-0.9")
+    mu_pp: float = _f(0.35, 0.05, 3.0, doc="silicone on PP (tubs, caps): estimate 0.35-0.9")
+    mu_cardboard: float = _f(0.45, 0.05, 3.0, doc="silicone on printed or varnished cardboard: estimate 0.45-0.9")
+    mu_tinplate: float = _f(0.35, 0.05, 3.0, doc="silicone on a lacquered tinplate can: estimate 0.35-0.9")
+    mu_glass: float = _f(0.6, 0.05, 3.0, doc="silicone on clean glass: estimate 0.6-1.2")
+    pad_wear: float = _f(0.75, 0.3, 1.0, doc="factor on every pad friction: dust and skin oil on pads used for"
                                              " 1500 grasps (estimate 0.7-1.0)")
     torsion: str = _f("patch", choices=("patch", "fixed"),
                       doc="patch: torsional friction = mu x mean lever arm of the contact patch (uniform pressure);"
