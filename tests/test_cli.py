@@ -11,7 +11,7 @@ def test_help_lists_every_subcommand():
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY")}
     r = collect_process("--help", env=env)
     assert r.returncode == 0
-    for sub in ("run", "trial", "check", "replay", "objects", "report", "export", "bench"):
+    for sub in ("run", "trial", "check", "replay", "objects", "report", "export", "bench", "study", "view"):
         assert sub in r.stdout
 
 
