@@ -145,6 +145,9 @@ class CandidateConfig:
     hidden_side_prior: float = _f(0.5, 0.0, 1.0,
                                   doc="score cap of a finger side whose contacts are only virtual (hidden"
                                       " sides of a single view, see hidden_sides)")
+    score_centring: bool = _f(False, doc="favour hands whose closing axis passes near the cloud's centroid (a"
+                                         " whole-object term GPD's classifier, which sees the hand's"
+                                         " neighbourhood only, does not have)")
     stroke_margin_m: float = _f(0.01, 0.0005, 0.085,
                                 doc="width margin to the stroke for full marks in the score")
     hidden_sides: str = _f("prior", choices=("none", "prior", "walls"),

@@ -54,7 +54,9 @@ The procedure is the one of Gualtieri et al. 2016 (GPD; facts §6), all numbers 
      with ``W_seen`` the sum of the weights of seen contacts and ``W_all`` of all (seen and virtual): 6 good
      seen contacts per side for full marks (facts §6); a side touched only on the hidden, completed surface
      scores at most ``hidden_side_prior`` (0.5). Contacts facing away from their finger weigh 0.
-   - ``q_centre = exp(-d^2 / (2 r^2))``: ``d`` = distance from the cloud's centroid to the closing axis (the
+   - ``q_centre = exp(-d^2 / (2 r^2))`` (only with ``score_centring``; GPD's classifier sees the points in and
+     around the hand, not the whole object, so by default it is 1): ``d`` = distance from the cloud's centroid
+     to the closing axis (the
      line through the grasp origin along ``c``), ``r`` = the cloud's RMS distance from its centroid.
    - ``q_depth = clip((top - x_min) / tcp_behind_tips_m, 0, 1)``, ``x_min`` = the shallowest closing-region
      point: 1 when the object reaches back from the fingertips to the grasp origin (pads fully on), less for
@@ -488,6 +490,8 @@ def _search_chunk(vox: np.ndarray, vn: np.ndarray, virtual: np.ndarray, tree: cK
         q_centre = np.exp(-np.maximum(d2, 0.0) / (2.0 * r_rms * r_rms))
         q_depth = np.clip((top - x_min) / max(cfg.tcp_behind_tips_m, 1e-9), 0.0, 1.0)
         q_margin = np.clip((cfg.max_aperture_m - width) / cfg.stroke_margin_m, 0.0, 1.0)
+        if not cfg.score_centring:
+            q_centre = np.ones_like(q_centre)        # GPD's classifier sees the hand's neighbourhood only
         score = q_side[0] * q_side[1] * q_centre * q_depth * q_margin
         T = np.zeros((h_ok.size, 4, 4))
         T[:, :3, 0] = a_k
