@@ -44,6 +44,11 @@ class PhysicsConfig:
     impratio: float = _f(10.0, 1.0, 100.0, doc=">= 10 against slip of held objects (§4)")
     noslip_iterations: int = _f(2, 0, 50, doc="post-solve no-slip pass; cuts creep ~100x (§4, §7)")
     solver_iterations: int = _f(50, 5, 1000, doc="main solver iterations")
+    kinematic_free_moves: bool = _f(True, doc="joint moves that stay clear of the table and the true object by"
+                                              " free_move_margin_m (checked before they run) are played back"
+                                              " kinematically instead of simulated: nothing they do can change"
+                                              " a label, and the file still shows them")
+    free_move_margin_m: float = _f(0.01, 0.0, 0.5, doc="clearance a move needs to be played back kinematically")
 
 
 @dataclass(frozen=True)

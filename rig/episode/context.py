@@ -93,6 +93,11 @@ class Rig:
                                                config.camera.max_range_m)
         self.scan_poses = _SCAN_POSES[key]
         self.planner = GraspPlanner(self.scene, self.arm, config)
+        # the truth, for motions played back without physics: the true object, a wider margin
+        from rig.robot.clearance import ClearanceChecker
+        sc = self.scene
+        self.free_space = ClearanceChecker(sc.model, sc.arm_qpos_adr, sc.data, sc.object_body_id,
+                                           margin_m=config.physics.free_move_margin_m)
         # the true rig: the arm's kinematic errors into the physics model, the pads' friction for the material
         self.calibration = draw_calibration(calibration_seed, config.errors)
         apply_kinematic_errors(self.scene.model, self.calibration)

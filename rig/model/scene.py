@@ -231,6 +231,18 @@ class Scene:
         for hook in self.step_hooks:
             hook(self)
 
+    def advance_kinematic(self, nstep: int, arm_q: np.ndarray, arm_qd: np.ndarray) -> None:
+        """Advance the clock by ``nstep`` steps with the arm *placed* at ``arm_q`` (rad, velocities ``arm_qd``)
+        instead of simulated: for motions the rig has checked touch nothing (rig.episode.phases.scan.move_via).
+        Every other joint keeps its state; the kinematics are updated for the step hooks (the recorder)."""
+        d = self.data
+        d.qpos[self.arm_qpos_adr] = arm_q
+        d.qvel[self.arm_dof_adr] = arm_qd
+        d.time += nstep * self.model.opt.timestep
+        mujoco.mj_kinematics(self.model, d)
+        for hook in self.step_hooks:
+            hook(self)
+
     # ---------------------------------------------------------------- frames
     def world_T_site(self, site_id: int) -> np.ndarray:
         """4x4 pose of a site in the world (base_link) frame, from the current data."""

@@ -222,10 +222,15 @@ class Arm:
         s, ds = _quintic(t / T)
         return JointPath(t_s=t, q_rad=q0 + np.outer(s, delta), qd_rad_s=np.outer(ds / T, delta))
 
-    def execute(self, path: JointPath, settle_s: float = 0.05, track_tcp: bool = False) -> np.ndarray | None:
+    def execute(self, path: JointPath, settle_s: float = 0.05, track_tcp: bool = False,
+                kinematic: bool = False) -> np.ndarray | None:
         """Stream a joint path to the servos, one reference per control period (250 Hz), then hold its last
         pose for ``settle_s``. With ``track_tcp``, returns the measured tcp positions (one per control period,
-        (N, 3)) during the motion."""
+        (N, 3)) during the motion.
+
+        ``kinematic``: the arm follows the reference exactly and nothing is simulated (only the clock and the
+        kinematics advance): for a motion the caller has checked touches nothing. The arm ends at rest on its
+        reference, as a settled servo does."""
         d, scene, act = self.scene.data, self.scene, self._act
         ctrl = path.q_rad + path.qd_rad_s * self._feedforward_s
         tcp = scene.tcp_site_id
@@ -235,28 +240,44 @@ class Arm:
         # one reference per control period (CONTROL_STEPS physics steps), as the real controller streams them
         for i, k in enumerate(starts):
             m = min(CONTROL_STEPS, n - k)
-            d.ctrl[act] = ctrl[k + m // 2]
-            scene.step(m)
+            j = k + m // 2
+            d.ctrl[act] = ctrl[j]
+            if kinematic:
+                last = k + m - 1
+                scene.advance_kinematic(m, path.q_rad[last], path.qd_rad_s[last])
+            else:
+                scene.step(m)
             if out is not None:
                 out[i] = d.site_xpos[tcp]
         if len(ctrl):
             d.ctrl[act] = path.q_rad[-1]
-        self.wait(settle_s)
+            if kinematic:
+                d.qvel[scene.arm_dof_adr] = 0.0
+        self.wait(settle_s, kinematic=kinematic)
+        if kinematic:
+            mujoco.mj_forward(scene.model, d)     # every derived quantity (cameras, sites, contacts) up to date
         return out
 
-    def wait(self, duration_s: float, chunk_steps: int = 4) -> None:
-        """Hold the current reference for ``duration_s`` (steps in chunks so step hooks run often)."""
+    def wait(self, duration_s: float, chunk_steps: int = 4, kinematic: bool = False) -> None:
+        """Hold the current reference for ``duration_s`` (steps in chunks so step hooks run often; with
+        ``kinematic``, the clock advances with the arm held on its reference and nothing simulated)."""
         n = int(round(max(0.0, duration_s) / self._dt))
+        q = self.q_ref()
+        zero = np.zeros(6)
         while n > 0:
             k = min(chunk_steps, n)
-            self.scene.step(k)
+            if kinematic:
+                self.scene.advance_kinematic(k, q, zero)
+            else:
+                self.scene.step(k)
             n -= k
 
     def move_joints(self, q_target, max_speed_rad_s=None, settle_s: float = 0.05,
-                    max_accel_rad_s2=None) -> None:
+                    max_accel_rad_s2=None, kinematic: bool = False) -> None:
         """Smooth joint move to ``q_target`` (rad) within the speed limit (default URScript's 1.05 rad/s,
-        at most 180 deg/s) and acceleration limit (default 1.4 rad/s^2), then settle."""
-        self.execute(self.joint_path(q_target, max_speed_rad_s, max_accel_rad_s2), settle_s)
+        at most 180 deg/s) and acceleration limit (default 1.4 rad/s^2), then settle (``kinematic``: see
+        :meth:`execute`)."""
+        self.execute(self.joint_path(q_target, max_speed_rad_s, max_accel_rad_s2), settle_s, kinematic=kinematic)
 
     def rotate_joint(self, joint_name: str, delta_rad: float, speed_rad_s: float,
                      settle_s: float = 0.05, max_accel_rad_s2=None) -> None:

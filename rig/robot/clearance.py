@@ -57,9 +57,10 @@ class ClearanceChecker:
     """
 
     def __init__(self, model: mujoco.MjModel, arm_qpos_adr: np.ndarray, state_source: mujoco.MjData | None = None,
-                 object_body_id: int | None = None):
+                 object_body_id: int | None = None, margin_m: float = MARGIN_M):
         m = model
         self.model = m
+        self.margin_m = float(margin_m)
         self.data = mujoco.MjData(m)
         self.arm_qpos_adr = np.asarray(arm_qpos_adr, int)
         self._source = state_source
@@ -108,7 +109,7 @@ class ClearanceChecker:
         mujoco.mj_fwdPosition(m, d)
         for i in range(d.ncon):
             c = d.contact[i]
-            if c.dist > MARGIN_M:
+            if c.dist > self.margin_m:
                 continue
             g1, g2 = c.geom1, c.geom2
             if (self._moving_geom[g1] and self._env_geom[g2]) or (self._moving_geom[g2] and self._env_geom[g1]):

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 from rig.config import Config
 
@@ -48,17 +49,20 @@ def pad_friction(material: str, config: Config) -> float:
 
 @dataclass(frozen=True)
 class SurfaceSamples:
-    """Points (N, 3) and outward unit normals (N, 3) on an object's surface, object frame, metres."""
+    """Points (N, 3) and outward unit normals (N, 3) on an object's surface, object frame, metres, with a
+    KD-tree of the points (the patch search looks only near a pad)."""
 
     points: np.ndarray
     normals: np.ndarray
+    tree: cKDTree
 
     @classmethod
     def of(cls, vertices: np.ndarray, faces: np.ndarray, seed: int = 0) -> "SurfaceSamples":
         mesh = trimesh.Trimesh(np.asarray(vertices, float), np.asarray(faces), process=False)
         n = int(min(MAX_SURFACE_SAMPLES, max(2000, mesh.area * SURFACE_SAMPLES_PER_M2)))
         pts, face_idx = trimesh.sample.sample_surface(mesh, n, seed=seed)
-        return cls(points=np.asarray(pts, float), normals=np.asarray(mesh.face_normals[face_idx], float))
+        pts = np.asarray(pts, float)
+        return cls(points=pts, normals=np.asarray(mesh.face_normals[face_idx], float), tree=cKDTree(pts))
 
 
 @dataclass(frozen=True)
@@ -79,8 +83,13 @@ def pad_patch(samples: SurfaceSamples, world_T_object: np.ndarray, pad_centre: n
     along its own axes (x: across the hand, y: thickness, z: along the finger); ``inward``: the unit normal of
     its inner face, toward the other pad (world)."""
     R, t = world_T_object[:3, :3], world_T_object[:3, 3]
-    p = samples.points @ R.T + t
-    n = samples.normals @ R.T
+    # only the surface within reach of the pad's face can touch it
+    reach = float(np.linalg.norm(pad_half_size)) + _CONTACT_RANGE_M + depth_m
+    near = np.asarray(samples.tree.query_ball_point(R.T @ (pad_centre - t), reach), dtype=np.int64)
+    if near.size == 0:
+        return Patch(0.0, 0.0, 0)
+    p = samples.points[near] @ R.T + t
+    n = samples.normals[near] @ R.T
     face = pad_centre + pad_half_size[1] * inward
     rel = p - face
     d = rel @ inward

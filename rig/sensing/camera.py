@@ -203,12 +203,11 @@ def camera_id(model: mujoco.MjModel, camera: int | str) -> int:
 class Cloud:
     """A back-projected depth image.
 
-    ``organized``: (H, W, 3) float64 world points (m), NaN where the depth is invalid. ``points``: (N, 3)
-    float64 (m), the valid points in row-major pixel order; ``colors``: (N, 3) uint8 or None; ``pixel_index``: (N,)
-    flat pixel index ``v * W + u`` of each valid point; ``valid``: (H, W) bool.
+    ``points``: (N, 3) float64 world points (m), the valid pixels in row-major pixel order; ``colors``: (N, 3)
+    uint8 or None; ``pixel_index``: (N,) flat pixel index ``v * W + u`` of each valid point; ``valid``: (H, W)
+    bool. :meth:`organized` gives the (H, W, 3) image of points, NaN where the depth is invalid.
     """
 
-    organized: np.ndarray
     points: np.ndarray
     colors: np.ndarray | None
     pixel_index: np.ndarray
@@ -217,6 +216,14 @@ class Cloud:
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
+
+    @property
+    def organized(self) -> np.ndarray:
+        """(H, W, 3) float64 world points (m), NaN where the depth is invalid."""
+        h, w = self.valid.shape
+        org = np.full((h * w, 3), np.nan)
+        org[self.pixel_index] = self.points
+        return org.reshape(h, w, 3)
 
 
 @functools.lru_cache(maxsize=8)
@@ -230,27 +237,23 @@ def backproject(depth_m: np.ndarray, intr: Intrinsics, world_T_optical: np.ndarr
                 rgb: np.ndarray | None = None) -> Cloud:
     """Back-project a z-depth image (m, 0 or NaN = invalid) through ``intr`` into world points.
 
-    ``p_world = world_T_optical @ (z (u - cx) / fx, z (v - cy) / fy, z, 1)``.
+    ``p_world = world_T_optical @ (z (u - cx) / fx, z (v - cy) / fy, z, 1)``, for the valid pixels only.
     """
     depth = np.asarray(depth_m)
     if depth.shape != (intr.height, intr.width):
         raise InputError(f"depth image shape {depth.shape}: expected ({intr.height}, {intr.width})")
     if rgb is not None and np.asarray(rgb).shape[:2] != depth.shape:
         raise InputError(f"rgb image shape {np.asarray(rgb).shape}: does not match depth {depth.shape}")
-    z = depth.reshape(-1).astype(np.float64)
+    z = depth.reshape(-1)
     valid = np.isfinite(z) & (z > 0)
-    z[~valid] = np.nan
-    R, t = np.asarray(world_T_optical, dtype=np.float64)[:3, :3], np.asarray(world_T_optical)[:3, 3]
-    # p_world = R @ (z * ray) + t = z * (R @ ray) + t, with ray = ((u-cx)/fx, (v-cy)/fy, 1).
-    org = _rays_optical_flat(intr) @ R.T
-    org *= z[:, None]
-    org += t
     flat = np.flatnonzero(valid)
-    pts = org[flat]
-    org = org.reshape(intr.height, intr.width, 3)
-    valid = valid.reshape(intr.height, intr.width)
+    R, t = np.asarray(world_T_optical, dtype=np.float64)[:3, :3], np.asarray(world_T_optical, np.float64)[:3, 3]
+    # p_world = R @ (z * ray) + t = z * (R @ ray) + t, with ray = ((u-cx)/fx, (v-cy)/fy, 1).
+    pts = _rays_optical_flat(intr)[flat] @ R.T
+    pts *= z[flat].astype(np.float64)[:, None]
+    pts += t
     cols = None if rgb is None else np.asarray(rgb, dtype=np.uint8).reshape(-1, 3)[flat]
-    return Cloud(organized=org, points=pts, colors=cols, pixel_index=flat, valid=valid)
+    return Cloud(points=pts, colors=cols, pixel_index=flat, valid=valid.reshape(intr.height, intr.width))
 
 
 # --------------------------------------------------------------------------------------------------------

@@ -37,9 +37,13 @@ class ScanResult:
 
 
 def move_via(ctx: EpisodeContext, waypoints: list[np.ndarray]) -> None:
-    """Joint moves through ``waypoints`` at the repositioning speed."""
+    """Joint moves through ``waypoints`` at the repositioning speed. A move that stays clear of the table and
+    the true object (``physics.free_move_margin_m``, checked first) is played back kinematically: it cannot
+    touch anything, so it cannot change a label; any other is simulated (it may knock the object over)."""
+    rig, ph = ctx.rig, ctx.config.physics
     for q in waypoints:
-        ctx.rig.arm.move_joints(q, max_speed_rad_s=MOVE_SPEED_RAD_S, max_accel_rad_s2=MOVE_ACCEL_RAD_S2)
+        free = ph.kinematic_free_moves and rig.free_space.path_clear(rig.arm.q_ref(), q)
+        rig.arm.move_joints(q, max_speed_rad_s=MOVE_SPEED_RAD_S, max_accel_rad_s2=MOVE_ACCEL_RAD_S2, kinematic=free)
 
 
 def run(ctx: EpisodeContext) -> ScanResult:
