@@ -1,19 +1,22 @@
-"""`collect.py bench`: where an episode's time goes, against the bare physics floor.
+"""`collect.py bench`: where an episode's time goes, against the bare physics floor and the goals.
 
-Figures (medians over the episodes run, after one warm-up episode that is not counted):
+Figures (medians over the episodes run, after one warm-up episode per object that is not counted; the episodes
+cycle over a few catalogue objects, the calibrated default protocol):
 - ``episode_wall_s``: a whole episode, placement to labels, MCAP aside; ``record_wall_s``: the MCAP write,
-  ``mcap_bytes`` its size.
-- ``physics_floor_s``: the wall time of the same episodes' ``mj_step`` calls alone (what no optimisation of
-  ours can remove); ``overhead_ratio`` = episode / floor.
+  ``mcap_bytes`` its size (and ``mcap_ratio`` against the 1.41 MB of the first release's files).
+- ``physics_floor_s``: the wall time of the same episodes' ``mj_step`` calls alone; ``overhead_ratio`` =
+  episode / floor.
 - ``phases``: seconds of wall time per phase; ``phases_sim_s`` the simulated seconds per phase.
-- ``scan_capture_s``: the scan's capture alone (render + noise + back-projection + preprocessing), without
-  the arm's move to the scan pose that the ``scan`` phase also holds.
+- ``scan_capture_s``: the scan's capture alone (render + noise + back-projection + preprocessing).
 - ``steps_per_s``: steps per second of the composed rig with the object resting on the table.
-- ``objects`` (with ``--objects``): per object the hull count and the steps per second with it in the scene.
-- ``campaign`` (with ``--campaign``): episodes per second of a small campaign with 1 and 2 workers, MCAP
-  included, and the speed-up.
-Goals (from the issues; reported, never asserted in tests): scan <= 0.1 s, candidates <= 0.2 s, MCAP
-<= 0.05 s and <= 3 MB, episode <= 0.4 s, campaign >= 2 episodes/s per core, 2 workers >= 1.8x one.
+- ``campaign`` (``--campaign``): the same 40 episodes (4 objects x 10 attempts) as a campaign with 1 and with 2
+  local workers, MCAP and worker start-up included: episodes per second, the speed-up (one run, the ratio of
+  the two), and the 1500-attempt campaign's time it implies on 2 workers.
+- ``full`` (``--full``): the whole 20 x 75 campaign on 2 workers, measured.
+- ``ray`` (``--ray N``): the throughput of a multi-stream run on a local Ray cluster of 1..N worker processes.
+- ``objects`` (``--objects``): per object the hull count, compile time and steps per second.
+
+Every figure is reported against its goal (:data:`GOALS`, from the issues); goals are never asserted in tests.
 """
 
 from __future__ import annotations
@@ -28,7 +31,15 @@ from typing import Any
 import mujoco
 import numpy as np
 
-GOALS = {"scan_capture": 0.1, "candidates": 0.2, "record": 0.05, "episode_wall_s": 0.4}
+BASELINE_MCAP_BYTES = 1_410_000      # an episode file of the first release (0.1.0)
+GOALS: dict[str, tuple[str, float]] = {   # figure -> (direction, goal)
+    "episode_wall_s": ("<=", 0.3),
+    "scan_capture_s": ("<=", 0.1),
+    "mcap_ratio": ("<=", 0.5),
+    "two_worker_speedup": (">=", 1.85),
+    "campaign_1500_s": ("<=", 240.0),
+}
+BENCH_OBJECTS = ("diced_tomatoes_can", "salt", "soap_box", "bathroom_cleaner")
 
 
 def steps_per_second(scene, seconds: float = 1.0) -> float:
@@ -39,75 +50,96 @@ def steps_per_second(scene, seconds: float = 1.0) -> float:
     return n / (time.perf_counter() - t)
 
 
-def run_bench(episodes: int = 5, object_name: str = "diced_tomatoes_can", campaign: bool = False,
-              objects: bool = False) -> dict[str, Any]:
+def meets(name: str, value: float) -> bool | None:
+    if name not in GOALS or value is None or not np.isfinite(value):
+        return None
+    direction, goal = GOALS[name]
+    return value <= goal if direction == "<=" else value >= goal
+
+
+def run_bench(episodes: int = 8, object_name: str | None = None, campaign: bool = False, objects: bool = False,
+              full: bool = False, ray_workers: int = 0) -> dict[str, Any]:
     from rig.campaign import protocol
     from rig.config import Config
+    from rig.episode.placement import place
     from rig.episode.runner import EpisodeRunner
     from rig.model.objects import resolve_objects
 
     cfg = Config().validate()
-    name = resolve_objects(object_name)[0]
-    t = time.perf_counter()
-    runner = EpisodeRunner(cfg, name)
-    build_s = time.perf_counter() - t
-    sc = runner.scene
-    sc.reset()
-    # physics floor of the composed rig: object resting on the table in the workspace, arm at home
-    from rig.episode.placement import place
-    place(sc, runner.obj, "upright", np.random.default_rng(0), cfg)
-    sps = steps_per_second(sc)
-
-    try:
-        walls, floors, recs, sizes, sims, captures = [], [], [], [], [], []
-        phase_wall: dict[str, list[float]] = {}
-        phase_sim: dict[str, list[float]] = {}
-        labels = []
-        schedule = protocol.placement_schedule(3, 1)
-        # one warm-up episode (first render through EGL, first MCAP schema encoding), not counted
-        runner.run(attempt=999, placement="upright", scan_index=0, seed=12345, success_ratio_before=0.0)
-        with tempfile.TemporaryDirectory() as td:
-            for i in range(episodes):
-                path = Path(td) / f"{i}.mcap"
-                rec = runner.run(attempt=i, placement=schedule[i % 3], scan_index=i % 4,
-                                 seed=protocol.episode_seed(0, runner.object_id, i), success_ratio_before=0.0,
-                                 mcap_path=path)
-                tm = runner.last_timings
-                walls.append(sum(v["wall_s"] for k, v in tm.items() if k != "record"))
-                floors.append(sum(v["physics_s"] for v in tm.values()))
-                sims.append(rec["sim_time_s"])
-                recs.append(tm.get("record", {}).get("wall_s", 0.0))
-                scan = runner.last_context.results.get("scan")
-                captures.append(float("nan") if scan is None else scan.capture_wall_s)
-                sizes.append(path.stat().st_size if path.exists() else 0)
-                labels.append({"placement": rec["placement"], "success": rec["success"], "stable": rec["stable"],
-                               "invalid": rec["invalid"]})
-                for k, v in tm.items():
-                    phase_wall.setdefault(k, []).append(v["wall_s"])
-                    phase_sim.setdefault(k, []).append(v["sim_s"])
-    finally:
-        runner.close()
+    names = resolve_objects(object_name) if object_name else list(BENCH_OBJECTS)
+    walls, floors, recs, sizes, sims, captures = [], [], [], [], [], []
+    phase_wall: dict[str, list[float]] = {}
+    phase_sim: dict[str, list[float]] = {}
+    labels, build_s, sps = [], [], []
+    schedule = protocol.placement_schedule(75, 25)
+    per_object = [episodes // len(names) + (1 if i < episodes % len(names) else 0) for i in range(len(names))]
+    with tempfile.TemporaryDirectory() as td:
+        for name, n in zip(names, per_object):
+            if n == 0:
+                continue
+            t = time.perf_counter()
+            runner = EpisodeRunner(cfg, name)
+            build_s.append(time.perf_counter() - t)
+            try:
+                sc = runner.scene
+                runner.rig.reset()
+                place(sc, runner.obj, "upright", np.random.default_rng(0), cfg)
+                sps.append(steps_per_second(sc, 0.5))
+                # one warm-up episode (first render through EGL, first MCAP schema encoding), not counted
+                runner.run(attempt=999, placement="upright", scan_index=0, seed=12345, success_ratio_before=0.0,
+                           mcap_path=Path(td) / "warm.mcap")
+                for i in range(n):
+                    path = Path(td) / f"{name}_{i}.mcap"
+                    rec = runner.run(attempt=i, placement=schedule[i], scan_index=i % 4,
+                                     seed=protocol.episode_seed(0, runner.object_id, i), success_ratio_before=0.0,
+                                     mcap_path=path)
+                    tm = runner.last_timings
+                    walls.append(sum(v["wall_s"] for k, v in tm.items() if k != "record"))
+                    floors.append(sum(v["physics_s"] for v in tm.values()))
+                    sims.append(rec["sim_time_s"])
+                    recs.append(tm.get("record", {}).get("wall_s", 0.0))
+                    scan = runner.last_context.results.get("scan")
+                    if scan is not None:
+                        captures.append(scan.capture_wall_s)
+                    sizes.append(path.stat().st_size if path.exists() else 0)
+                    labels.append({"object": name, "success": rec["success"], "stable": rec["stable"],
+                                   "invalid": rec["invalid"]})
+                    for k, v in tm.items():
+                        phase_wall.setdefault(k, []).append(v["wall_s"])
+                        phase_sim.setdefault(k, []).append(v["sim_s"])
+            finally:
+                runner.close()
     med = statistics.median
     out: dict[str, Any] = {
-        "object": name, "episodes": episodes, "build_s": build_s, "steps_per_s": sps,
+        "objects_run": names, "episodes": len(walls), "build_s": med(build_s), "steps_per_s": med(sps),
         "episode_wall_s": med(walls), "physics_floor_s": med(floors), "sim_time_s": med(sims),
         "overhead_ratio": med(walls) / max(med(floors), 1e-9),
-        "record_wall_s": med(recs), "mcap_bytes": int(med(sizes)),
-        "scan_capture_s": med(captures),
+        "record_wall_s": med(recs), "mcap_bytes": int(med(sizes)), "mcap_ratio": med(sizes) / BASELINE_MCAP_BYTES,
+        "scan_capture_s": med(captures) if captures else float("nan"),
         "phases": {k: med(v) for k, v in phase_wall.items()},
         "phases_sim_s": {k: med(v) for k, v in phase_sim.items()},
-        "labels": labels, "goals": GOALS, "cpu_count": os.cpu_count(),
+        "labels": labels, "cpu_count": os.cpu_count(),
     }
     if objects:
         out["objects"] = _bench_objects(cfg)
     if campaign:
         out["campaign"] = _bench_campaign()
+        out["two_worker_speedup"] = out["campaign"]["speedup"]
+        out["campaign_1500_s"] = out["campaign"]["implied_1500_s"]
+    if full:
+        out["full"] = _bench_full()
+        out["campaign_1500_s"] = out["full"]["wall_s"]
+    if ray_workers:
+        from rig.campaign.scaling import ray_throughput
+        out["ray"] = ray_throughput(max_workers=int(ray_workers))
+    out["goals"] = {k: {"value": out.get(k), "goal": f"{d} {g:g}", "met": meets(k, out.get(k))}
+                    for k, (d, g) in GOALS.items() if out.get(k) is not None}
     return out
 
 
 def _bench_objects(cfg) -> dict[str, Any]:
-    from rig.model.objects import catalog, load_object
     from rig.episode.placement import place
+    from rig.model.objects import catalog, load_object
     from rig.model.scene import build_scene
     res = {}
     for row in catalog():
@@ -121,41 +153,50 @@ def _bench_objects(cfg) -> dict[str, Any]:
     return res
 
 
-def _bench_campaign(objects: str = "diced_tomatoes_can,salt,fish_flakes,soap_box", attempts: int = 8) -> dict[str, Any]:
+def _campaign(objects: str, attempts: int, upright: int, workers: int) -> dict[str, Any]:
+    from rig.campaign.journal import read_journal
     from rig.campaign.runner import CampaignSpec, run_campaign
-    res = {}
-    for workers in (1, 2):
-        with tempfile.TemporaryDirectory() as td:
-            spec = CampaignSpec.from_args(objects=objects, attempts=attempts, upright=2, seed=0, config_path=None,
-                                          out=Path(td) / "c")
-            t = time.perf_counter()
-            s = run_campaign(spec, workers=workers, progress=False)
-            wall = time.perf_counter() - t
-            from rig.campaign.journal import read_journal
-            ep_wall = sum(r["wall_time_s"] for r in read_journal(Path(td) / "c"))
-            res[f"workers_{workers}"] = {"episodes": s["total"]["attempts"], "wall_s": wall,
-                                         "episodes_per_s": s["total"]["attempts"] / wall,
-                                         "episode_wall_s_mean": ep_wall / s["total"]["attempts"]}
+    with tempfile.TemporaryDirectory() as td:
+        spec = CampaignSpec.from_args(objects=objects, attempts=attempts, upright=upright, seed=0,
+                                      config_path=None, out=Path(td) / "c")
+        t = time.perf_counter()
+        s = run_campaign(spec, workers=workers, progress=False)
+        wall = time.perf_counter() - t
+        recs = read_journal(Path(td) / "c")
+        n = s["total"]["attempts"]
+        return {"episodes": n, "wall_s": wall, "episodes_per_s": n / wall,
+                "episode_wall_s_mean": sum(r["wall_time_s"] for r in recs) / max(n, 1),
+                "bytes_per_episode": sum(p.stat().st_size for p in (Path(td) / "c" / "episodes").rglob("*.mcap"))
+                / max(n, 1)}
+
+
+def _bench_campaign(attempts: int = 10) -> dict[str, Any]:
+    """The same 40 episodes with 1 and with 2 workers, one after the other in one run."""
+    objects = ",".join(BENCH_OBJECTS)
+    res = {f"workers_{w}": _campaign(objects, attempts, 3, w) for w in (1, 2)}
     res["speedup"] = res["workers_2"]["episodes_per_s"] / res["workers_1"]["episodes_per_s"]
+    res["implied_1500_s"] = 1500.0 / res["workers_2"]["episodes_per_s"]
     return res
 
 
+def _bench_full() -> dict[str, Any]:
+    return _campaign("all", 75, 25, 2)
+
+
 def format_table(r: dict[str, Any]) -> str:
-    lines = [f"bench: {r['episodes']} episodes of {r['object']} (model build {r['build_s']:.2f} s, "
-             f"{r['steps_per_s']:.0f} steps/s with the object at rest)", "",
-             f"{'phase':<12}{'wall s':>10}{'sim s':>10}{'goal s':>10}"]
+    lines = [f"bench: {r['episodes']} episodes of {', '.join(r['objects_run'])} (model build {r['build_s']:.2f} s, "
+             f"{r['steps_per_s']:.0f} steps/s with the object at rest; {r['cpu_count']} cores)", "",
+             f"{'phase':<12}{'wall s':>10}{'sim s':>10}"]
     for k, v in r["phases"].items():
-        goal = GOALS.get(k)
-        lines.append(f"{k:<12}{v:>10.4f}{r['phases_sim_s'].get(k, 0.0):>10.3f}"
-                     f"{'' if goal is None else f'{goal:>10.2f}'}")
+        lines.append(f"{k:<12}{v:>10.4f}{r['phases_sim_s'].get(k, 0.0):>10.3f}")
     lines += ["",
-              f"episode (MCAP aside)  {r['episode_wall_s']:.3f} s   goal {GOALS['episode_wall_s']} s",
-              f"physics floor         {r['physics_floor_s']:.3f} s   (mj_step alone; ratio "
+              f"episode (MCAP aside)  {r['episode_wall_s']:.3f} s",
+              f"physics floor         {r['physics_floor_s']:.3f} s   (mj_step alone; episode / floor "
               f"{r['overhead_ratio']:.2f}x)",
               f"sim time              {r['sim_time_s']:.2f} s",
-              f"scan capture          {r['scan_capture_s']:.3f} s   (render + noise + cloud + preprocessing; "
-              f"goal {GOALS['scan_capture']} s)",
-              f"MCAP                  {r['record_wall_s']:.3f} s, {r['mcap_bytes'] / 1e6:.2f} MB"]
+              f"scan capture          {r['scan_capture_s']:.3f} s   (render + noise + cloud + preprocessing)",
+              f"MCAP                  {r['record_wall_s']:.3f} s, {r['mcap_bytes'] / 1e6:.2f} MB "
+              f"({r['mcap_ratio']:.2f}x the first release's 1.41 MB)"]
     if "objects" in r:
         lines += ["", f"{'object':<26}{'hulls':>6}{'compile s':>11}{'steps/s':>10}"]
         for k, v in r["objects"].items():
@@ -163,8 +204,19 @@ def format_table(r: dict[str, Any]) -> str:
     if "campaign" in r:
         c = r["campaign"]
         w1, w2 = c["workers_1"], c["workers_2"]
-        lines += ["", f"campaign ({w1['episodes']} episodes, MCAP included, worker start-up included):",
+        lines += ["", f"campaign ({w1['episodes']} episodes, MCAP and worker start-up included):",
                   f"  1 worker  {w1['episodes_per_s']:.2f} ep/s  (mean episode {w1['episode_wall_s_mean']:.3f} s)",
-                  f"  2 workers {w2['episodes_per_s']:.2f} ep/s  (mean episode {w2['episode_wall_s_mean']:.3f} s), "
-                  f"x{c['speedup']:.2f}"]
+                  f"  2 workers {w2['episodes_per_s']:.2f} ep/s  (mean episode {w2['episode_wall_s_mean']:.3f} s): "
+                  f"x{c['speedup']:.2f}; 1500 attempts would take {c['implied_1500_s']:.0f} s"]
+    if "full" in r:
+        f = r["full"]
+        lines += ["", f"full campaign: {f['episodes']} episodes in {f['wall_s']:.0f} s on 2 workers "
+                      f"({f['episodes_per_s']:.2f} ep/s, {f['bytes_per_episode'] / 1e6:.2f} MB per episode)"]
+    if "ray" in r:
+        lines += ["", "Ray (local cluster): " + ", ".join(f"{k} {v:.2f} ep/s" if isinstance(v, (int, float))
+                                                         else f"{k} {v}" for k, v in r["ray"].items())]
+    lines += ["", "goals:"]
+    for k, g in r["goals"].items():
+        mark = {True: "met", False: "NOT met", None: "-"}[g["met"]]
+        lines.append(f"  {k:<22}{g['value']:>10.3f}   goal {g['goal']:<8} {mark}")
     return "\n".join(lines)

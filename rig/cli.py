@@ -190,12 +190,17 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--jobs", type=_pos_int, default=1,
                     help="training runs at once in worker processes, on the CPU (default 1)")
 
-    b = sub.add_parser("bench", help="timing of the episode phases against the physics floor")
-    b.add_argument("--episodes", type=_pos_int, default=5)
+    b = sub.add_parser("bench", help="timing of the episode phases against the physics floor and the goals")
+    b.add_argument("--episodes", type=_pos_int, default=8)
     b.add_argument("--json", action="store_true")
-    b.add_argument("--object", default="diced_tomatoes_can")
+    b.add_argument("--object", default=None,
+                   help="one object (default: a few catalogue objects in turn)")
     b.add_argument("--campaign", action="store_true",
-                   help="also time a small campaign with 1 and 2 workers (episodes/s)")
+                   help="also time the same 40 episodes as a campaign with 1 and with 2 workers")
+    b.add_argument("--full", action="store_true",
+                   help="also time the whole 20 x 75 campaign on 2 workers (minutes)")
+    b.add_argument("--ray", type=_pos_int, default=0, metavar="N",
+                   help="also measure a multi-stream run on a local Ray cluster of 1..N workers")
     b.add_argument("--objects", action="store_true",
                    help="also time the physics with each catalogue object in the scene")
     return p
@@ -325,7 +330,8 @@ def _cmd_study(a) -> int:
 
 def _cmd_bench(a) -> int:
     from rig.bench import run_bench
-    result = run_bench(episodes=a.episodes, object_name=a.object, campaign=a.campaign, objects=a.objects)
+    result = run_bench(episodes=a.episodes, object_name=a.object, campaign=a.campaign, objects=a.objects,
+                       full=a.full, ray_workers=a.ray)
     if a.json:
         print(json.dumps(result))
     else:
