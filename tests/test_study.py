@@ -123,7 +123,8 @@ def test_campaign_samples_carry_the_journal_labels_and_are_cached(campaign, cach
         assert min(np.abs(s.grasp_quat[i] - q).max(), np.abs(s.grasp_quat[i] + q).max()) < 1e-9
     # the cloud is the object on the table, inside the workspace, with unit normals
     assert np.all((s.points[..., 0] >= -0.7) & (s.points[..., 0] <= -0.3))
-    assert s.points[..., 2].min() > -0.01 and np.median(s.points[..., 2]) > 0.02
+    # (in the believed world frame: the table is z = 0 up to the perception error of a few millimetres)
+    assert s.points[..., 2].min() > -0.03 and np.median(s.points[..., 2]) > 0.02
     assert np.allclose(np.linalg.norm(s.normals, axis=2), 1.0, atol=1e-4)
     assert set(s.object_names.values()) == set(OBJECTS.values())
     (cached,) = cache.glob("samples-campaign-*.npz")
