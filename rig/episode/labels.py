@@ -1,8 +1,11 @@
 """The labels and the episode's integrity checks, with their explicit thresholds.
 
 - **Held**: both pads touch the object with a normal force of at least :data:`HOLD_FORCE_N` each.
-- **Success** (after the lift): held, the gripper not fully closed (pad gap at least :data:`MIN_GAP_M`), and the
-  object's centre of mass rose by at least :data:`LIFT_FRACTION` of the lift.
+- **Success** (after the lift), the real label's meaning ("the gripper closed on the object and lifted it"; the
+  real rig read the gripper's object-detected status after the lift): held, the gripper not fully closed (pad
+  gap at least :data:`MIN_GAP_M`), and the object lifted: off the table, its centre of mass at least
+  :data:`MIN_RISE_M` higher than before. An object that hangs or has turned in the grip but is off the table is a
+  success; whether it is secure is the stability test's question.
 - **Stable** (after the stability test, ``rig.episode.phases.shake``): the object stayed secure: no contact
   loss longer than ``protocol.contact_loss_s``, still held at the end, and its motion relative to the ``tcp``
   below ``protocol.slip_threshold_mm`` and ``protocol.pivot_threshold_deg`` (checked every
@@ -21,7 +24,7 @@ from rig.frames import T_inv
 
 HOLD_FORCE_N = 1.0       # a pad "touches" the object with at least this normal force
 MIN_GAP_M = 0.002        # below this pad gap the gripper counts as fully closed (nothing between the pads)
-LIFT_FRACTION = 0.7      # the object rose with the gripper: at least 70% of the lift
+MIN_RISE_M = 0.02        # lifted: the centre of mass 2 cm higher than before the lift (and off the table)
 CHECK_PERIOD_S = 0.010   # the stability test's hold and slip checks
 
 _WARNINGS = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
@@ -54,6 +57,19 @@ def object_R_in_tcp(scene) -> np.ndarray:
     R_tcp = scene.data.site_xmat[scene.tcp_site_id].reshape(3, 3)
     R_obj = scene.data.xmat[scene.object_body_id].reshape(3, 3)
     return R_tcp.T @ R_obj
+
+
+def touches_table(scene) -> bool:
+    """Whether any of the object's geoms is in contact with the table."""
+    d, m = scene.data, scene.model
+    n = d.ncon
+    if n == 0:
+        return False
+    g1, g2 = d.contact.geom1[:n], d.contact.geom2[:n]
+    t, b = scene.table_geom_id, scene.object_body_id
+    other = np.where(g1 == t, g2, np.where(g2 == t, g1, -1))
+    other = other[other >= 0]
+    return bool(np.any(m.geom_bodyid[other] == b))
 
 
 def held(gripper, scene) -> tuple[bool, float]:

@@ -1,5 +1,5 @@
 """Phase ``lift``: a straight vertical tcp line up by ``lift_height_m``, a short settle, and the success
-label (:mod:`rig.episode.labels`): the object rose with the gripper (judged after the lift) and is still held.
+label (:mod:`rig.episode.labels`): the object was lifted off the table (judged after the lift) and is still held.
 Preset ``web`` (the dataset page's variant, facts §1): after the lift the elbow turns so that the gripper points
 down, and the object must still be held there."""
 
@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from rig.config import shake_rates_rad
 from rig.episode.context import EpisodeContext, EpisodeInvalid
-from rig.episode.labels import LIFT_FRACTION, MIN_GAP_M, check_physics, held
+from rig.episode.labels import MIN_GAP_M, MIN_RISE_M, check_physics, held, touches_table
 from rig.robot.arm import MotionError
 
 NAME = "lift"
@@ -43,7 +43,7 @@ def run(ctx: EpisodeContext) -> LiftResult:
     arm.wait(SETTLE_S)
     check_physics(sc, "lift")
     rise = float(sc.data.xipos[sc.object_body_id][2]) - z_obj0
-    lifted = rise >= LIFT_FRACTION * p.lift_height_m
+    lifted = rise >= MIN_RISE_M and not touches_table(sc)
     if p.preset == "web":
         delta = rig.planner.elbow_delta_pointing_down()
         if abs(delta) > 1e-3:
