@@ -135,6 +135,7 @@ class ObjectJob:
     upright: int
     start_attempt: int
     history: tuple  # ((valid, success), ...) of the attempts already journalled, in order
+    scan_poses: tuple = ()  # the campaign's scan poses, found once by the parent (empty: the worker searches)
 
 
 def run_object_job(job: ObjectJob, mcap_dir: Path | None, live=None) -> Iterator[tuple[dict, bytes | None]]:
@@ -147,7 +148,10 @@ def run_object_job(job: ObjectJob, mcap_dir: Path | None, live=None) -> Iterator
     from rig.config import config_from_toml
     from rig.episode.runner import EpisodeRunner
 
+    from rig.episode.scan_poses import remember_scan_poses
+
     cfg = config_from_toml(job.config_toml, source="campaign config")
+    remember_scan_poses(cfg.camera, job.scan_poses)
     runner = EpisodeRunner(cfg, job.object_name, live=live, calibration_seed=job.campaign_seed)
     schedule = protocol.placement_schedule(job.attempts, job.upright)
     history = [{"invalid": None if valid else "x", "success": success} for valid, success in job.history]
@@ -248,18 +252,14 @@ def _local_worker(jobs: "mp.Queue", results: "mp.Queue", out_dir: str, parent_pi
 # ----------------------------------------------------------------------------------------------- the directory
 
 
-def preflight(config: Config, source: str) -> None:
+def preflight(config: Config, source: str) -> list:
     """Refuse (InputError) a configuration that validates but can never run: a camera (resolution, focal
-    length, depth range) from which no reachable scan pose sees the whole workspace."""
-    from rig.episode.scan_poses import find_scan_poses
-    from rig.model.scene import build_scene
-    from rig.robot.arm import Arm
-    from rig.sensing.camera import Intrinsics
-    scene = build_scene(config)
-    scene.reset()
+    length, depth range) from which no reachable scan pose sees the whole workspace. Returns the scan poses,
+    which the workers then take instead of searching again."""
+    from rig.episode.scan_poses import scan_poses_for
     c = config.camera
     try:
-        find_scan_poses(scene, Arm(scene), Intrinsics.from_config(c), c.min_range_m, c.max_range_m)
+        return scan_poses_for(c)
     except RuntimeError as e:
         raise InputError(f"{source}: the camera settings (camera.width_px = {c.width_px}, height_px = "
                          f"{c.height_px}, fx_px = {c.fx_px:g}, fy_px = {c.fy_px:g}, min_range_m = {c.min_range_m:g}, "
@@ -402,12 +402,13 @@ def open_campaign(spec: CampaignSpec, resume: bool) -> tuple[CampaignLock, list[
                 raise InputError(f"--resume: {episodes} is not a directory")
             remove_stale_temporaries(out)
             kept = verified_records(spec)
+            poses = None
         except BaseException:
             lock.release()
             raise
     else:
         _check_fresh_out(out)
-        preflight(spec.config, spec.config_source)
+        poses = preflight(spec.config, spec.config_source)
         made = _make_dirs(out)
         # refused here, the directory belongs to the run that holds the lock: leave it alone
         lock = CampaignLock.acquire(out, "--out")
@@ -428,10 +429,13 @@ def open_campaign(spec: CampaignSpec, resume: bool) -> tuple[CampaignLock, list[
         done = by_obj[name]
         if len(done) >= p.attempts:
             continue
+        if poses is None:
+            poses = preflight(spec.config, spec.config_source)
         hist = tuple((r.get("invalid") is None, bool(r.get("success"))) for r in done)
         jobs.append(ObjectJob(config_toml=spec.config.to_toml(), object_name=name, object_id=oid,
                               campaign_seed=spec.seed, attempts=p.attempts, upright=p.upright,
-                              start_attempt=len(done), history=hist))
+                              start_attempt=len(done), history=hist,
+                              scan_poses=tuple(poses)))
     return lock, kept, jobs
 
 

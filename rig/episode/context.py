@@ -20,8 +20,6 @@ from rig.episode.record import EpisodeRecord
 
 DRAW_SITES = ("place", "camera", "cloud", "candidates", "select", "gripper")
 
-_SCAN_POSES: dict = {}   # per process: camera config -> the four scan poses (robot and camera geometry only)
-
 
 class EpisodeInvalid(Exception):
     """The episode cannot be labelled; the message is the reason recorded in ``invalid``."""
@@ -66,7 +64,7 @@ class Rig:
     """
 
     def __init__(self, config: Config, object_name: str, calibration_seed: int = 0):
-        from rig.episode.scan_poses import find_scan_poses
+        from rig.episode.scan_poses import scan_poses_for
         from rig.model.calibration import apply_kinematic_errors, draw_calibration
         from rig.model.objects import catalog, load_object
         from rig.robot.contact import SurfaceSamples, pad_friction
@@ -87,11 +85,8 @@ class Rig:
         self.camera = DepthCamera(self.scene.model, "wrist_camera", config.camera)
         self.intr = Intrinsics.from_config(config.camera)
         self.scene.reset()
-        key = config.camera   # the scan poses depend on the nominal robot and the camera only
-        if key not in _SCAN_POSES:
-            _SCAN_POSES[key] = find_scan_poses(self.scene, self.arm, self.intr, config.camera.min_range_m,
-                                               config.camera.max_range_m)
-        self.scan_poses = _SCAN_POSES[key]
+        # the scan poses depend on the nominal robot and the camera only: found once per process
+        self.scan_poses = scan_poses_for(config.camera, self.scene, self.arm)
         self.planner = GraspPlanner(self.scene, self.arm, config)
         # the truth, for motions played back without physics: the true object, a wider margin
         from rig.robot.clearance import ClearanceChecker

@@ -114,3 +114,31 @@ def find_scan_poses(scene, arm, intr, min_range_m: float, max_range_m: float) ->
             raise RuntimeError(f"no reachable scan pose {k} (azimuth {az} deg) sees the whole workspace")
         poses.append(best)
     return poses
+
+
+_CACHE: dict = {}   # per process: camera settings -> the four scan poses (robot and camera geometry only)
+
+
+def scan_poses_for(camera, scene=None, arm=None) -> list[ScanPose]:
+    """The four scan poses for these camera settings (:class:`rig.config.CameraConfig`), found once per
+    process (about 2.5 s of IK) and remembered. ``scene``/``arm``: a nominal scene and arm to search with (a
+    bare scene is built if absent). Raises RuntimeError if no pose works (see :func:`find_scan_poses`)."""
+    if camera not in _CACHE:
+        from rig.sensing.camera import Intrinsics
+        if scene is None:
+            from rig.config import Config
+            from rig.model.scene import build_scene
+            from rig.robot.arm import Arm
+            scene = build_scene(Config(camera=camera))
+            scene.reset()
+            arm = Arm(scene)
+        _CACHE[camera] = find_scan_poses(scene, arm, Intrinsics.from_config(camera), camera.min_range_m,
+                                         camera.max_range_m)
+    return _CACHE[camera]
+
+
+def remember_scan_poses(camera, poses) -> None:
+    """Take scan poses found elsewhere (the campaign's parent process, for its workers) for these camera
+    settings, so that a worker does not search again; the search is deterministic, so they are the same."""
+    if poses:
+        _CACHE.setdefault(camera, list(poses))
