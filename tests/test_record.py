@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import struct
 import subprocess
@@ -18,13 +19,16 @@ from foxglove.messages import Log, Timestamp
 from rig.io import atomic
 from rig.io import mcap_writer as rec
 from rig.errors import InputError
-from rig.io.mcap_reader import EpisodeMessage, read_episode, read_scan_streams
+from rig.config import CloudConfig
+from rig.io.mcap_reader import EpisodeMessage, crop_config, read_episode, read_scan_streams
 from rig.model.objects import attach_object, box_object
 from rig.io.episode_record import metadata_strings
 from rig.io.mcap_writer import EpisodeStreams, write_episode_mcap
 from rig.io.scene_geometry import frame_names, scene_geometry
 from rig.io.topics import OPTICAL_FRAME, TOPICS
-from rig.frames import make_T, quat_wxyz_to_mat, world_T_optical_from_camera, xyzw_to_wxyz
+from rig.frames import make_T, pose_dict, quat_wxyz_to_mat, world_T_optical_from_camera, xyzw_to_wxyz
+from rig.sensing.camera import Intrinsics, backproject
+from rig.sensing.cloud import crop_mask
 from conftest import node_checker
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -367,8 +371,44 @@ def test_scan_streams_for_export(episode, streams, sim):
     # composed from /tf_static (the optical frame under link2) and the /tf sample nearest the image
     dts = [abs(START_NS + int(round(t * 1e9)) - t_img) for t in streams.tf_times_s]
     np.testing.assert_allclose(scan["world_T_optical"], sim["world_T_opt"][int(np.argmin(dts))], atol=1e-9)
-    np.testing.assert_array_equal(scan["points"], streams.cloud_points.astype(np.float32))
-    np.testing.assert_array_equal(scan["colors"], np.rint(streams.cloud_colors * 255).astype(np.uint8))
+    # the cloud is computed from the depth image, its calibration and the camera pose (here, with no camera_pose
+    # in the record, the frame tree's), cropped to the workspace of the file's config.toml (here the defaults)
+    np.testing.assert_array_equal(scan["cloud_world_T_optical"], scan["world_T_optical"])
+    intr = Intrinsics(**streams.camera_info)
+    full = backproject(streams.depth_mm / 1000.0, intr, scan["world_T_optical"], streams.rgb)
+    keep = crop_mask(full.points, CloudConfig())
+    np.testing.assert_array_equal(scan["points"], full.points[keep])
+    np.testing.assert_array_equal(scan["colors"], full.colors[keep])
+    np.testing.assert_array_equal(scan["pixel_index"], full.pixel_index[keep])
+    wide = CloudConfig(crop_x_m=(-9.0, 9.0), crop_y_m=(-9.0, 9.0), crop_z_m=(-9.0, 9.0))
+    assert len(read_scan_streams(path, wide)["points"]) == np.count_nonzero(streams.depth_mm) == len(full.points)
+
+
+def test_scan_cloud_from_the_record_camera_pose_and_the_files_crop(model, streams, sim, tmp_path):
+    """The record's camera_pose (the pose the robot believed) is the cloud's; the crop is the file's
+    config.toml [cloud] box; /scan/points is not needed."""
+    world_T_opt = sim["world_T_opt"][3].copy()
+    world_T_opt[:3, 3] += [0.01, -0.02, 0.03]
+    record = dict(streams.record, camera_pose=pose_dict(world_T_opt))
+    full = backproject(streams.depth_mm / 1000.0, Intrinsics(**streams.camera_info), world_T_opt, streams.rgb)
+    y_mid = round(float(np.median(full.points[:, 1])), 3)
+    crop = f"[cloud]\ncrop_x_m = [-5.0, 5.0]\ncrop_y_m = [-5.0, {y_mid}]\ncrop_z_m = [-5.0, 5.0]\n"
+    s = dataclasses.replace(streams, record=record, cloud_points=None, cloud_colors=None, cloud_time_s=None,
+                            config_toml=streams.config_toml + crop)
+    path = tmp_path / "e.mcap"
+    write_episode_mcap(path, model, s)
+    assert "/scan/points" not in read_episode(path)["topics"]
+    scan = read_scan_streams(path)
+    np.testing.assert_allclose(scan["cloud_world_T_optical"], world_T_opt, atol=1e-12)
+    full = backproject(s.depth_mm / 1000.0, Intrinsics(**s.camera_info), scan["cloud_world_T_optical"], s.rgb)
+    keep = full.points[:, 1] <= y_mid
+    assert 0 < keep.sum() < len(full.points)
+    np.testing.assert_array_equal(scan["points"], full.points[keep])
+    np.testing.assert_array_equal(scan["colors"], full.colors[keep])
+    assert crop_config(s.config_toml).crop_y_m == (-5.0, y_mid)
+    assert crop_config(None) == CloudConfig() and crop_config("[physics]\nunknown_key = 1\n") == CloudConfig()
+    with pytest.raises(InputError, match="cloud.crop_z_m"):
+        crop_config("[cloud]\ncrop_z_m = [1.0, 0.0]\n", "x.mcap")
 
 
 def test_record_metadata_and_config(episode, streams):

@@ -192,3 +192,63 @@ def test_the_export_reads_the_way_the_datasets_loaders_read_it(retried, tmp_path
     assert sorted(p.name for p in (out / "grasp_ds").iterdir()) == sorted(
         ["json_files", "rgb_images", "depth_images", "point_clouds", "point_clouds_processed"])
     assert Path(directory, "json_files", str(OBJECT_ID), "0").is_file()
+
+
+def test_the_exported_cloud_is_the_robots_computed_again_from_the_depth_image(retried, tmp_path):
+    """``point_clouds/`` holds the robot's cloud at the depth image's full resolution, computed again from what
+    the episode file holds (the 16-bit depth image, its calibration, the record's camera pose; not
+    ``/scan/points``, a decimated cloud for the viewer): equal to that computation made from the export's own
+    files, and to the cloud the robot computed in the episode up to the depth image's rounding to millimetres."""
+    from rig.config import Config
+    from rig.episode.runner import EpisodeRunner
+    from rig.frames import OPTICAL_R_CAMERA_LINK, T_from_pos_quat_xyzw, T_from_pose_dict
+    from rig.io.pcd import read_pcd
+    from rig.sensing.camera import Intrinsics, backproject
+    from rig.sensing.cloud import crop_mask
+
+    out = tmp_path / "ds"
+    collect("export", retried, "--format", "supermarket6dof", "--to", out, check=True)
+    ds = out / "grasp_ds"
+    cfg = Config()                                   # the campaign's configuration: the defaults
+    records = read_journal(retried)
+    runner = EpisodeRunner(cfg, OBJECT, record_streams=False,
+                           calibration_seed=int(records[0].get("calibration_seed") or 0))
+    try:
+        for r in records:
+            a = r["attempt"]
+            doc = json.loads((ds / "json_files" / str(OBJECT_ID) / str(a)).read_text())
+            depth_mm = cv2.imread(str(ds / "depth_images" / str(OBJECT_ID) / f"{a}.png"), cv2.IMREAD_UNCHANGED)
+            rgb = cv2.imread(str(ds / "rgb_images" / str(OBJECT_ID) / f"{a}.png"))[:, :, ::-1]
+            pcd = read_pcd(ds / "point_clouds" / str(OBJECT_ID) / f"{a}.pcd")
+            info = doc["camera_info"]
+            k = info["K"]
+            intr = Intrinsics(info["width"], info["height"], k[0], k[4], k[2], k[5])
+            world_T_link = T_from_pos_quat_xyzw(doc["translation"], doc["rotation"])
+            world_T_opt = world_T_link.copy()
+            world_T_opt[:3, :3] = world_T_link[:3, :3] @ OPTICAL_R_CAMERA_LINK.T
+            np.testing.assert_allclose(world_T_opt, T_from_pose_dict(r["camera_pose"]), atol=1e-12)
+            cloud = backproject(depth_mm.astype(np.float64) / 1000.0, intr, world_T_opt, rgb)
+            keep = crop_mask(cloud.points, cfg.cloud)
+            np.testing.assert_allclose(pcd.points, cloud.points[keep], rtol=0, atol=1e-6)    # float32 in the file
+            np.testing.assert_array_equal(pcd.colors, cloud.colors[keep])
+
+            # the robot's own cloud of that scan (re-simulated to the scan: every draw comes from the seed)
+            obs = runner.observe(placement=r["placement"], scan_index=r["scan_index"], seed=r["seed"])
+            np.testing.assert_allclose(obs["world_T_optical"], world_T_opt, atol=1e-12)
+            robot = obs["cloud"]
+            rk = crop_mask(robot.points, cfg.cloud)
+            both, ir, ie = np.intersect1d(robot.pixel_index[rk], cloud.pixel_index[keep], return_indices=True)
+            u, v = both % intr.width, both // intr.width
+            half_mm_along_ray = 0.0005 * np.sqrt(((u - intr.cx) / intr.fx) ** 2 + ((v - intr.cy) / intr.fy) ** 2 + 1)
+            gap = np.linalg.norm(robot.points[rk][ir] - pcd.points[ie], axis=1)
+            assert (gap <= half_mm_along_ray + 1e-6).all(), gap.max()
+            np.testing.assert_array_equal(robot.colors[rk][ir], pcd.colors[ie])
+            # a pixel that one crop keeps and the other not lies within that rounding of a face of the box
+            only = np.setxor1d(robot.pixel_index[rk], cloud.pixel_index[keep])
+            assert len(only) < 0.005 * len(both)
+            p = robot.organized.reshape(-1, 3)[only]
+            bounds = np.array([cfg.cloud.crop_x_m, cfg.cloud.crop_y_m, cfg.cloud.crop_z_m])
+            to_face = np.abs(p[:, :, None] - bounds[None]).min(axis=(1, 2))
+            assert (to_face <= 0.0007).all(), to_face.max()
+    finally:
+        runner.close()

@@ -9,7 +9,10 @@ Layout, exactly as the dataset's own loaders read it (``data_loading_tools.py``,
 - ``depth_images/<id>/<n>.png``: 16-bit, millimetres, 0 = no return, as the real data holds it (``cv2.imread``
   with its default flags, as ``data_loading_tools.py`` calls it, returns it as 8-bit 3-channel: the loader's own
   quirk; ``cv2.IMREAD_UNCHANGED`` gives the millimetres);
-- ``point_clouds/<id>/<n>.pcd``: the scan's world-frame cloud cropped to the workspace, ``x y z rgb``, metres;
+- ``point_clouds/<id>/<n>.pcd``: the scan's world-frame cloud cropped to the workspace, ``x y z rgb``, metres, at
+  the depth image's full resolution: the 16-bit depth image back-projected through its calibration from the camera
+  pose the robot computed its cloud with (the record's ``camera_pose``), cropped to the campaign's workspace box
+  (:func:`rig.io.mcap_reader.scan_cloud`); the robot's own cloud up to the depth image's millimetre rounding;
 - ``point_clouds_processed/<id>/<n>.pcd``: the paper's preprocessing of that cloud
   (:func:`rig.sensing.cloud.preprocess`: crop, table plane removed, outliers removed, 1024 points), ``x y z
   normal_x normal_y normal_z``, what ``process_clouds.py`` writes and ``GraspLoader.py`` reads.
@@ -164,12 +167,12 @@ def _write(directory, camp, records, root, read_episode, scan_streams, episode_p
             prob = episode_problem(ep, r)
             if prob:
                 raise InputError(f"{path}: {prob}")
-            scan = scan_streams(ep, path)
+            # the robot's cloud, computed again from the depth image, its calibration and the record's camera pose
+            scan = scan_streams(ep, path, camp.config.cloud)
             T_from_pose_dict(r["grasp_pose"])  # a malformed pose fails here, not in a user's loader
             # the camera pose the robot believed (the one its cloud was computed with), as the real dataset holds
-            # its calibrated transform; files without it (0.1.0) give the frame tree's
-            world_T_opt = (T_from_pose_dict(r["camera_pose"]) if r.get("camera_pose")
-                           else np.asarray(scan["world_T_optical"], float))
+            # its calibrated transform; a record without it gives the frame tree's
+            world_T_opt = np.asarray(scan["cloud_world_T_optical"], float)
             R_link = world_T_opt[:3, :3] @ OPTICAL_R_CAMERA_LINK
             q_xyzw = wxyz_to_xyzw(mat_to_quat_wxyz(R_link))
             t_ns = int(scan.get("image_log_time_ns", 0))

@@ -30,7 +30,7 @@ from rig.io.episode_record import decode_metadata_value
 from rig.io.mcap_crc import check_whole_file
 from rig.io.topics import (
     COMPRESSED_IMAGE_SCHEMA_NAME, CONFIG_ATTACHMENT, METADATA_NAME, OPTICAL_FRAME, ROOT_FRAME, TOPIC_COLOR,
-    TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_POINTS, TOPIC_RESULT, TOPIC_TF, TOPIC_TF_STATIC,
+    TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_DEPTH_INFO, TOPIC_RESULT, TOPIC_TF, TOPIC_TF_STATIC,
 )
 
 @dataclass(frozen=True)
@@ -177,10 +177,6 @@ def read_episode(path, decode: bool = True) -> dict:
     }
 
 
-# foxglove.PackedElementField.NumericType -> numpy dtype
-_PACKED_TYPES = {1: "u1", 2: "i1", 3: "<u2", 4: "<i2", 5: "<u4", 6: "<i4", 7: "<f4", 8: "<f8"}
-
-
 def _first(ep: dict, topic: str) -> EpisodeMessage | None:
     return next((m for m in ep["messages"] if m.topic == topic), None)
 
@@ -220,25 +216,94 @@ def world_T_frame(ep: dict, frame: str, t_ns: int, where: str = "episode") -> np
     return T
 
 
-def read_scan_streams(path) -> dict:
+def read_scan_streams(path, cloud_config=None) -> dict:
     """The scan of an episode file, as arrays (for exporting to the real dataset's layout).
 
     Returns ``rgb`` (uint8 HxWx3), ``depth_mm`` (uint16 HxW, 0 = no return), ``camera_info``
     ({width, height, fx, fy, cx, cy} of the colour camera), ``image_log_time_ns``, ``world_T_optical``
-    (4x4 pose of ``wrist_camera_optical`` at the image time, :func:`world_T_frame`), ``points`` ((N, 3)
-    float64, world frame) and ``colors`` ((N, 3) uint8, or None).
+    (4x4 pose of ``wrist_camera_optical`` at the image time in the file's frame tree, :func:`world_T_frame`),
+    ``cloud_world_T_optical`` (4x4: the camera pose the robot computed its cloud with, the record's
+    ``camera_pose``; ``world_T_optical`` for a record without it) and the robot's cloud at full resolution
+    (:func:`scan_cloud`): ``points`` ((N, 3) float64, world frame), ``colors`` ((N, 3) uint8, or None) and
+    ``pixel_index`` ((N,) ``v * width + u``).
     Raises InputError if the file is bad or holds no scan.
     """
-    return scan_streams(read_episode(path, decode=False), path)
+    return scan_streams(read_episode(path, decode=False), path, cloud_config)
 
 
-def scan_streams(ep: dict, path) -> dict:
+def crop_config(config_toml: str | None, where: str = "episode"):
+    """The workspace crop of an episode's ``config.toml`` attachment: a :class:`rig.config.CloudConfig` with the
+    file's ``[cloud]`` ``crop_x_m``, ``crop_y_m`` and ``crop_z_m`` (the defaults for those it does not name).
+    Only these keys are read, so the configuration of an older version reads too. InputError if one is not
+    two finite numbers ``lo <= hi``."""
+    import dataclasses
+    import math
+    import tomllib
+
+    from rig.config import CloudConfig
+
+    if config_toml is None:
+        return CloudConfig()
+    try:
+        section = tomllib.loads(config_toml).get("cloud", {})
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{where}: the {CONFIG_ATTACHMENT} attachment is not valid TOML: {e}") from None
+    crop = {}
+    for key in ("crop_x_m", "crop_y_m", "crop_z_m"):
+        if not isinstance(section, dict) or key not in section:
+            continue
+        v = section[key]
+        if (not isinstance(v, list) or len(v) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float))
+                                                           or not math.isfinite(x) for x in v) or v[0] > v[1]):
+            raise InputError(f"{where}: {CONFIG_ATTACHMENT} cloud.{key} = {v!r}, expected [lo, hi]")
+        crop[key] = (float(v[0]), float(v[1]))
+    return dataclasses.replace(CloudConfig(), **crop)
+
+
+def scan_cloud(depth_mm: np.ndarray, intrinsics, world_T_optical: np.ndarray, rgb: np.ndarray | None,
+               cloud_config):
+    """The robot's cloud of a scan from what an episode file holds: the 16-bit depth image (millimetres, 0 = no
+    return) back-projected through the depth camera's ``intrinsics`` (:class:`rig.sensing.camera.Intrinsics`)
+    from the camera pose ``world_T_optical`` the robot believed (:func:`rig.sensing.camera.backproject`), coloured
+    from the aligned ``rgb`` image, and cropped to the workspace box of ``cloud_config``
+    (:func:`rig.sensing.cloud.crop_mask`). The robot back-projected the depth before its rounding to
+    millimetres, so a point lies within half a millimetre of depth of the robot's, along its ray.
+
+    Returns ``(points (N, 3) float64, colors (N, 3) uint8 or None, pixel_index (N,))``, points in pixel order.
+    """
+    from rig.sensing.camera import backproject
+    from rig.sensing.cloud import crop_mask
+
+    depth_mm = np.asarray(depth_mm)
+    if rgb is not None and np.asarray(rgb).shape[:2] != depth_mm.shape:
+        rgb = None                       # not aligned with the depth image: no colours
+    cloud = backproject(depth_mm.astype(np.float64) / 1000.0, intrinsics, world_T_optical, rgb)
+    keep = crop_mask(cloud.points, cloud_config)
+    return cloud.points[keep], None if cloud.colors is None else cloud.colors[keep], cloud.pixel_index[keep]
+
+
+def _intrinsics(cal, topic: str, path):
+    from rig.sensing.camera import Intrinsics
+
+    k = cal.K
+    try:
+        return Intrinsics(int(cal.width), int(cal.height), float(k[0]), float(k[4]), float(k[2]), float(k[5]))
+    except (IndexError, TypeError, ValueError) as e:
+        raise InputError(f"{path}: {topic} is not a usable calibration ({e})") from None
+
+
+def scan_streams(ep: dict, path, cloud_config=None) -> dict:
     """:func:`read_scan_streams` of an episode already read with :func:`read_episode` (``path`` names it in
-    errors)."""
+    errors). The cloud is cropped to ``cloud_config``'s workspace box (:class:`rig.config.CloudConfig`; default:
+    the file's ``config.toml``, :func:`crop_config`). ``/scan/points`` is not read: it holds a decimated cloud
+    for the viewer (:mod:`rig.io.episode_messages`), and every episode file holds the depth image, its
+    calibration and the camera pose the full cloud is computed from."""
+    from rig.frames import T_from_pose_dict
+
     color, depth = _first(ep, TOPIC_COLOR), _first(ep, TOPIC_DEPTH)
-    info, cloud = _first(ep, TOPIC_COLOR_INFO), _first(ep, TOPIC_POINTS)
-    missing = [n for n, m in (("colour image", color), ("depth image", depth), ("camera info", info),
-                              ("point cloud", cloud)) if m is None]
+    info = _first(ep, TOPIC_COLOR_INFO)
+    depth_info = _first(ep, TOPIC_DEPTH_INFO) or info
+    missing = [n for n, m in (("colour image", color), ("depth image", depth), ("camera info", info)) if m is None]
     if missing:
         raise InputError(f"{path}: no scan in this episode file (missing {', '.join(missing)})")
     c = color.decoded()
@@ -261,30 +326,24 @@ def scan_streams(ep: dict, path) -> dict:
     k = cal.K
     camera_info = {"width": int(cal.width), "height": int(cal.height), "fx": float(k[0]), "fy": float(k[4]),
                    "cx": float(k[2]), "cy": float(k[5])}
+    depth_intr = _intrinsics(depth_info.decoded(), depth_info.topic, path)
+    if (depth_intr.height, depth_intr.width) != depth_mm.shape:
+        raise InputError(f"{path}: the depth image is {d.width}x{d.height}, its calibration "
+                         f"{depth_intr.width}x{depth_intr.height}")
 
     t_img = color.log_time_ns
     world_T_optical = world_T_frame(ep, OPTICAL_FRAME, t_img, where=str(path))
-
-    pc = cloud.decoded()
-    fields = {f.name: (f.offset, int(f.type)) for f in pc.fields}
-    if not {"x", "y", "z"} <= set(fields) or pc.point_stride <= 0:
-        raise InputError(f"{path}: {TOPIC_POINTS} has no x y z fields")
-    raw = np.frombuffer(pc.data, np.uint8).reshape(-1, pc.point_stride)
-
-    def column(name: str) -> np.ndarray:
-        offset, ftype = fields[name]
-        dtype = _PACKED_TYPES.get(ftype)
-        if dtype is None:
-            raise InputError(f"{path}: {TOPIC_POINTS} field {name} has an unsupported numeric type {ftype}")
-        width = np.dtype(dtype).itemsize
-        return raw[:, offset:offset + width].copy().view(dtype).ravel()
-
-    points = np.stack([column(a) for a in "xyz"], axis=1).astype(np.float64)
-    colors = None
-    if {"red", "green", "blue"} <= set(fields):
-        cols = np.stack([column(a) for a in ("red", "green", "blue")], axis=1)
-        if cols.dtype.kind == "f":          # floats are 0..1 in Foxglove's rgba-fields convention
-            cols = np.clip(np.rint(cols * 255.0), 0, 255)
-        colors = cols.astype(np.uint8)
+    # the pose the robot believed its camera at (the one its cloud was computed with), else the frame tree's
+    camera_pose = ep["record"].get("camera_pose") if isinstance(ep.get("record"), dict) else None
+    try:
+        cloud_T = T_from_pose_dict(camera_pose) if camera_pose else world_T_optical
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"{path}: the record's camera_pose is not a pose ({e})") from None
+    if not np.all(np.isfinite(cloud_T)):
+        raise InputError(f"{path}: the record's camera_pose is not finite")
+    if cloud_config is None:
+        cloud_config = crop_config(ep.get("config_toml"), str(path))
+    points, colors, pixel_index = scan_cloud(depth_mm, depth_intr, cloud_T, rgb, cloud_config)
     return {"rgb": rgb, "depth_mm": depth_mm, "camera_info": camera_info, "image_log_time_ns": t_img,
-            "world_T_optical": world_T_optical, "points": points, "colors": colors}
+            "world_T_optical": world_T_optical, "cloud_world_T_optical": cloud_T, "points": points,
+            "colors": colors, "pixel_index": pixel_index}
