@@ -327,8 +327,10 @@ def test_images_cloud_and_grasps_round_trip(episode, streams):
     assert [(f.name, f.offset) for f in cloud.fields] == [("x", 0), ("y", 4), ("z", 8), ("red", 12),
                                                           ("green", 13), ("blue", 14), ("alpha", 15)]
     arr = np.frombuffer(cloud.data, dtype=[("xyz", "<f4", 3), ("rgba", "u1", 4)])
-    assert cloud.point_stride == 16 and len(arr) == 300
-    np.testing.assert_array_equal(arr["xyz"], streams.cloud_points.astype(np.float32))
+    assert cloud.point_stride == 16 and len(arr) == 300           # no pixel indices: every point given
+    grid = 2.0 ** -11                                             # coordinates on a 0.49 mm grid, exact in float32
+    np.testing.assert_array_equal(arr["xyz"], np.round(streams.cloud_points / grid) * grid)
+    assert np.abs(arr["xyz"] - streams.cloud_points).max() <= grid / 2
     np.testing.assert_array_equal(arr["rgba"][:, :3], np.rint(streams.cloud_colors * 255).astype(np.uint8))
     assert np.all(arr["rgba"][:, 3] == 255)
 
@@ -358,6 +360,28 @@ def test_images_cloud_and_grasps_round_trip(episode, streams):
     sel = _by_topic(ep, "/grasp/selected")[0].message
     assert sel.frame_id == "world"
     np.testing.assert_allclose(_T(sel.pose.position, sel.pose.orientation), streams.selected_T, atol=1e-9)
+
+
+def test_the_viewers_cloud_is_every_second_row_and_column(model, streams, tmp_path):
+    """With the points' pixel indices, /scan/points keeps the points on every second row and column of the depth
+    image (a quarter of a full cloud), in their order, colours with them."""
+    w, h = streams.camera_info["width"], streams.camera_info["height"]
+    rng = np.random.default_rng(4)
+    pixels = np.sort(rng.choice(w * h, 300, replace=False))
+    s = dataclasses.replace(streams, cloud_pixels=pixels)
+    path = tmp_path / "d.mcap"
+    write_episode_mcap(path, model, s)
+    cloud = _by_topic(read_episode(path), "/scan/points")[0].message
+    arr = np.frombuffer(cloud.data, dtype=[("xyz", "<f4", 3), ("rgba", "u1", 4)])
+    v, u = np.divmod(pixels, w)
+    keep = (u % 2 == 0) & (v % 2 == 0)
+    assert 0 < keep.sum() == len(arr) < 300
+    grid = 2.0 ** -11
+    np.testing.assert_array_equal(arr["xyz"], np.round(streams.cloud_points[keep] / grid) * grid)
+    np.testing.assert_array_equal(arr["rgba"][:, :3], np.rint(streams.cloud_colors[keep] * 255).astype(np.uint8))
+    for bad in (pixels[:-1], pixels.astype(float)):
+        with pytest.raises(ValueError, match="cloud_pixels"):
+            write_episode_mcap(tmp_path / "x.mcap", model, dataclasses.replace(streams, cloud_pixels=bad))
 
 
 def test_scan_streams_for_export(episode, streams, sim):

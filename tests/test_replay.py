@@ -81,6 +81,33 @@ def test_the_record_on_episode_result_as_the_episode_goes(episode):
         assert m.message["sim_time_s"] == pytest.approx((m.log_time_ns - times[0]) / 1e9, abs=1e-6)
 
 
+def test_the_viewers_cloud_is_a_quarter_of_the_scan(episode):
+    """/scan/points (for the 3D view) holds the scan's points on every second row and column of the depth image:
+    a quarter of the full cloud that the depth image, its calibration and the record's camera pose give
+    (read_scan_streams, what export writes), each within the depth image's millimetre rounding of it."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    from rig.io.mcap_reader import read_scan_streams
+
+    ep = read_episode(episode[0])
+    cloud = next(m for m in ep["messages"] if m.topic == "/scan/points").message
+    assert cloud.frame_id == "world" and [f.name for f in cloud.fields] == ["x", "y", "z", "red", "green", "blue",
+                                                                            "alpha"]
+    shown = np.frombuffer(cloud.data, dtype=[("xyz", "<f4", 3), ("rgba", "u1", 4)])
+    scan = read_scan_streams(episode[0])
+    width = scan["camera_info"]["width"]
+    v, u = np.divmod(scan["pixel_index"], width)
+    even = (u % 2 == 0) & (v % 2 == 0)
+    assert len(shown) == pytest.approx(even.sum(), rel=0.01) and len(shown) < 0.27 * len(scan["points"])
+    gap, nearest = cKDTree(scan["points"][even]).query(shown["xyz"].astype(np.float64))
+    # half a millimetre of depth along a ray (at most 1.3 x) and the 0.49 mm grid: 1.1 mm; those farther are the
+    # points on a face of the workspace box that one crop keeps and the other not
+    close = gap <= 1.1e-3
+    assert np.median(gap) < 5e-4 and close.mean() > 0.99
+    assert np.array_equal(shown["rgba"][close, :3], scan["colors"][even][nearest[close]])
+
+
 def test_two_runs_give_identical_payloads(episode):
     a, b = payloads(episode[0]), payloads(episode[1])
     assert len(a) == len(b) > 0

@@ -247,6 +247,7 @@ def episode_streams(ctx: EpisodeContext):
             "cy": intr.cy},
         cloud_points=None if cloud is None else cloud.points[keep],
         cloud_colors=None if cloud is None or cloud.colors is None else cloud.colors[keep],
+        cloud_pixels=None if cloud is None else cloud.pixel_index[keep],   # /scan/points: a decimated view
         cloud_time_s=t_scan,
         candidates_T=None if sampled is None else sampled.world_T_grasp,
         candidate_scores=None if sampled is None else sampled.scores,

@@ -15,7 +15,11 @@ Topics (names and schemas in :mod:`rig.io.topics`):
   :mod:`rig.io.transforms`;
 - ``/scene``: the model's geometry, frame-locked to the bodies (:mod:`rig.io.scene_geometry`), at the start;
 - ``/camera/color/image``, ``/camera/depth/image`` and their ``camera_info`` at the scan, in the optical frame;
-- ``/scan/points``: the scan's cloud in ``world``;
+- ``/scan/points``: the scan's cloud in ``world`` for the 3D view: the workspace crop of the robot's cloud on every
+  :data:`CLOUD_STEP`-th row and column of the depth image (a quarter of its points; with pixel indices,
+  :attr:`EpisodeStreams.cloud_pixels`), coordinates rounded to :data:`CLOUD_GRID_M` (0.49 mm, exact in float32).
+  The full cloud is the depth image back-projected with its calibration from the record's ``camera_pose``
+  (:func:`rig.io.mcap_reader.scan_cloud`, what ``export`` writes);
 - ``/grasp/candidates``: one entity per candidate, best first, coloured by score **normalised to the
   episode's score range** (red = the episode's lowest score, green = its best; the range is in each entity's
   metadata ``colour``), the score and rank in the metadata and the best five labelled ``#rank score``;
@@ -75,6 +79,13 @@ Item = tuple[str, int, bytes]
 GROUPS = ("images", "cloud", "candidates", "selected")
 
 _STEM_M = 0.04                      # the marker's stem, pointing back against the approach
+#: ``/scan/points`` keeps the points of every CLOUD_STEP-th row and column of the depth image (the viewer's cloud;
+#: the whole cloud is one back-projection of the depth image away).
+CLOUD_STEP = 2
+#: ``/scan/points`` coordinates are rounded to this grid (metres; a power of two, so float32 holds the rounded
+#: values exactly and the low mantissa bits compress away). Half a millimetre: below the depth image's own
+#: millimetre steps and the D435's noise, invisible in the 3D view.
+CLOUD_GRID_M = 2.0 ** -11
 _N_LABELLED_CANDIDATES = 5          # the best few candidates get a text label with their score
 
 
@@ -109,6 +120,9 @@ class EpisodeStreams:
     sites: tuple[str, ...] = ()        # named sites published as fixed frames (the grasp frame, the flange)
     record_updates: list[tuple[float, dict]] = field(default_factory=list)   # (sim time s, the record so far)
     result_time_s: float | None = None  # time of the final record (default: the latest time of any stream)
+    # (N,) flat pixel index v * width + u of each cloud point in the depth image (width from camera_info):
+    # /scan/points keeps those on every CLOUD_STEP-th row and column; None publishes every point given
+    cloud_pixels: np.ndarray | None = None
 
 
 def log_time_ns(start_ns: int, t_s: float) -> int:
@@ -315,13 +329,18 @@ class EpisodeEncoder:
         pts = np.asarray(s.cloud_points)
         if pts.ndim != 2 or pts.shape[1] != 3:
             raise ValueError(f"cloud_points must be (N, 3), got {pts.shape}")
+        col = None if s.cloud_colors is None else np.asarray(s.cloud_colors)
+        if col is not None and col.shape != pts.shape:
+            raise ValueError(f"cloud_colors must be {pts.shape}, got {col.shape}")
+        if s.cloud_pixels is not None:
+            keep = display_mask(s.cloud_pixels, s.camera_info, len(pts))
+            pts = pts[keep]
+            col = None if col is None else col[keep]
+        pts = np.round(np.asarray(pts, dtype=np.float64) / CLOUD_GRID_M) * CLOUD_GRID_M
         fields = [PackedElementField(name=n, offset=4 * i, type=_F32) for i, n in enumerate("xyz")]
-        if s.cloud_colors is None:
+        if col is None:
             rec = np.empty(len(pts), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
         else:
-            col = np.asarray(s.cloud_colors)
-            if col.shape != pts.shape:
-                raise ValueError(f"cloud_colors must be {pts.shape}, got {col.shape}")
             if col.dtype != np.uint8:
                 col = np.clip(np.rint(np.asarray(col, dtype=float) * 255.0), 0, 255).astype(np.uint8)
             rec = np.empty(len(pts), dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("red", "u1"),
@@ -383,6 +402,21 @@ class EpisodeEncoder:
         t_ns = log_time_ns(s.start_ns, s.selected_time_s)
         return [(TOPIC_SELECTED, t_ns, PoseInFrame(timestamp=stamp(t_ns), frame_id=ROOT_FRAME,
                                                    pose=_pose_from_T(s.selected_T)).encode())]
+
+
+def display_mask(pixels, camera_info: dict | None, n: int) -> np.ndarray:
+    """Which of ``n`` cloud points ``/scan/points`` keeps: those whose pixel (flat index ``v * width + u``) is on
+    every :data:`CLOUD_STEP`-th row and column of the depth image. ValueError without the image width or with
+    one index per point missing."""
+    pix = np.asarray(pixels)
+    if pix.shape != (n,) or not np.issubdtype(pix.dtype, np.integer):
+        raise ValueError(f"cloud_pixels must be ({n},) integers, got {pix.dtype} {pix.shape}")
+    try:
+        width = int(camera_info["width"])
+    except (KeyError, TypeError, ValueError):
+        raise ValueError("cloud_pixels needs camera_info with the image width") from None
+    v, u = np.divmod(pix, width)
+    return (u % CLOUD_STEP == 0) & (v % CLOUD_STEP == 0)
 
 
 def latest_time_s(s: EpisodeStreams) -> float:
