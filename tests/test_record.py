@@ -201,7 +201,7 @@ def _tree(msgs) -> dict:
     for m in msgs:
         for t in m.message.transforms:
             q = np.array([t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w])
-            assert abs(np.linalg.norm(q) - 1.0) < 1e-9 and q[3] >= 0.0
+            assert abs(np.linalg.norm(q) - 1.0) < 1e-6 and q[3] >= 0.0     # /tf: float32-precise values
             tree[t.child_frame_id] = (t.parent_frame_id, _T(t.translation, t.rotation))
     return tree
 
@@ -233,9 +233,15 @@ def test_tf_tree_composes_to_the_simulated_world_poses(episode, model, sim):
         for b in range(1, model.nbody):
             assert tree[names[b]][0] == names[model.body_parentid[b]]
             T = _compose(tree, names[b])
-            np.testing.assert_allclose(T[:3, 3], sim["xpos"][k][b], atol=1e-9)
-            np.testing.assert_allclose(T[:3, :3], quat_wxyz_to_mat(sim["xquat"][k][b]), atol=1e-9)
-        np.testing.assert_allclose(_compose(tree, OPTICAL_FRAME), sim["world_T_opt"][k], atol=1e-9)
+            # float32 precision on /tf (transforms.float32_precise): well under a micrometre and a microradian
+            np.testing.assert_allclose(T[:3, 3], sim["xpos"][k][b], atol=5e-7)
+            np.testing.assert_allclose(T[:3, :3], quat_wxyz_to_mat(sim["xquat"][k][b]), atol=1e-6)
+        np.testing.assert_allclose(_compose(tree, OPTICAL_FRAME), sim["world_T_opt"][k], atol=1e-6)
+    for m in tf_msgs:                       # every /tf value is a float32 value (the bits zstd cannot compress)
+        for t in m.message.transforms:
+            v = np.array([t.translation.x, t.translation.y, t.translation.z, t.rotation.x, t.rotation.y,
+                          t.rotation.z, t.rotation.w])
+            np.testing.assert_array_equal(v, v.astype(np.float32).astype(np.float64))
     # optical convention: z forward = the MuJoCo camera's -z, y down = its -y, same x
     R_opt = sim["world_T_opt"][-1][:3, :3]
     np.testing.assert_allclose(R_opt[:, 2], -sim["cam_xmat"][:, 2], atol=1e-12)
@@ -345,7 +351,7 @@ def test_images_cloud_and_grasps_round_trip(episode, streams):
         assert float(meta["score"]) == pytest.approx(scores[i], abs=1e-4)
         line = e.lines[0]
         np.testing.assert_allclose(_T(line.pose.position, line.pose.orientation), streams.candidates_T[i],
-                                   atol=1e-9)
+                                   atol=1e-6)                     # float32-precise poses
         assert len(e.texts) == (1 if rank < 5 else 0)
     # colour: score normalised to the episode's range, so the best is green and the worst red, whatever the range
     best, worst = cands[0].lines[0].color, cands[-1].lines[0].color

@@ -22,7 +22,8 @@ Topics (names and schemas in :mod:`rig.io.topics`):
   (:func:`rig.io.mcap_reader.scan_cloud`, what ``export`` writes);
 - ``/grasp/candidates``: one entity per candidate, best first, coloured by score **normalised to the
   episode's score range** (red = the episode's lowest score, green = its best; the range is in each entity's
-  metadata ``colour``), the score and rank in the metadata and the best five labelled ``#rank score``;
+  metadata ``colour``), the score and rank in the metadata and the best five labelled ``#rank score``; the poses
+  float32-precise (:func:`rig.io.transforms.float32_precise`; the record keeps the executed grasp's in full);
 - ``/grasp/selected``: the executed grasp in ``world``;
 - ``/episode/phase``: one ``foxglove.Log`` line per protocol phase;
 - ``/episode/result`` (JSON): the record as it stands at the start and after each phase
@@ -69,7 +70,7 @@ from rig.io.topics import (
     OPTICAL_FRAME, ROOT_FRAME, TOPIC_CANDIDATES, TOPIC_COLOR, TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_DEPTH_INFO,
     TOPIC_PHASE, TOPIC_POINTS, TOPIC_RESULT, TOPIC_SCENE, TOPIC_SELECTED, TOPIC_TF, TOPIC_TF_STATIC,
 )
-from rig.io.transforms import FrameTree
+from rig.io.transforms import FrameTree, float32_precise
 
 #: One message: (topic, log time ns, serialized payload).
 Item = tuple[str, int, bytes]
@@ -376,7 +377,7 @@ class EpisodeEncoder:
                                                  f"{hi:.4f} (green)")
         white = Color(r=1.0, g=1.0, b=1.0, a=1.0)
         cand_p, cand_q = _quats_wxyz_from_Ts(Ts, "candidates_T")
-        cand_p, cand_q = cand_p.tolist(), cand_q.tolist()
+        cand_p, cand_q = float32_precise(cand_p).tolist(), float32_precise(cand_q).tolist()
         entities = []
         for i in order.tolist():
             rank, score = int(rank_of[i]), float(scores[i])

@@ -12,7 +12,8 @@ parent body's frame, so Foxglove shows the model's kinematic tree. Which topic a
   seek it is given the latest message of each topic, so one message holding the whole fixed tree keeps every
   fixed frame resolvable at any time of the episode.
 - **moving** (``/tf``): every body with a joint (or mocap), relative to its parent, one FrameTransforms per
-  pose sample holding all of them (again so that the latest message alone is the whole moving tree).
+  pose sample holding all of them (again so that the latest message alone is the whole moving tree), each value
+  rounded to float32 (:func:`float32_precise`: the schema's doubles hold float32 values, which compress).
 
 The frame names are the model's names, so they are the same in every episode of a rig and across rigs that
 share the robot; a name used twice (a site named like a body) is refused.
@@ -65,6 +66,14 @@ def parent_relative_poses(parent_ids: np.ndarray, world_pos: np.ndarray,
     rel_q = _unit_wxyz(quat_mul_wxyz(qp_conj, q))
     rel_p = quat_rotate_wxyz(qp_conj, p - pp)
     return rel_p, rel_q
+
+
+def float32_precise(a) -> np.ndarray:
+    """``a`` rounded to the nearest float32 values, as float64: what ``/tf`` and the candidates' poses carry in
+    the schemas' doubles. Relative error 6e-8 (0.06 um at 1 m, 1e-7 rad): far below what a viewer draws (it
+    renders in float32), while the bits beyond float32 of a simulated pose, which zstd cannot compress, go.
+    The records (``/episode/result``) keep every pose at full precision."""
+    return np.asarray(a, dtype=np.float64).astype(np.float32).astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -151,7 +160,7 @@ class FrameTree:
             raise ValueError(f"tf samples must be ({nbody}, 3) and ({nbody}, 4), got {pos.shape[1:]} and "
                              f"{quat.shape[1:]}")
         rel_p, rel_q = parent_relative_poses(self.parent_ids, pos, quat)
-        poses = wire.pose_fields(rel_p[:, self.moving], rel_q[:, self.moving])
+        poses = wire.pose_fields(float32_precise(rel_p[:, self.moving]), float32_precise(rel_q[:, self.moving]))
         ids = [wire.frame_ids_field(self.names[int(self.parent_ids[b])], self.names[int(b)]) for b in self.moving]
         size = wire.POSE_SIZE
         out = []
