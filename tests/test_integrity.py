@@ -491,8 +491,8 @@ def test_export_into_a_read_only_directory(small, tmp_path):
 
 
 def test_a_full_disk_is_one_line_naming_the_file_and_resume_finishes(small, tmp_path):
-    """A real full disk: a 3 MB tmpfs (two episode files fit)."""
-    with mounted_tmpfs(tmp_path / "tiny", "size=3m") as tiny:
+    """A real full disk: a 1.3 MB tmpfs (two episode files of about 0.6 MB fit, not three)."""
+    with mounted_tmpfs(tmp_path / "tiny", "size=1300k") as tiny:
         d = tiny / "c"
         r = collect("run", *ARGS, "--out", d, "--no-progress")
         assert r.returncode == 1
