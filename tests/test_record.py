@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import struct
 import subprocess
@@ -18,13 +19,16 @@ from foxglove.messages import Log, Timestamp
 from rig.io import atomic
 from rig.io import mcap_writer as rec
 from rig.errors import InputError
-from rig.io.mcap_reader import EpisodeMessage, read_episode, read_scan_streams
+from rig.config import CloudConfig
+from rig.io.mcap_reader import EpisodeMessage, crop_config, read_episode, read_scan_streams
 from rig.model.objects import attach_object, box_object
 from rig.io.episode_record import metadata_strings
 from rig.io.mcap_writer import EpisodeStreams, write_episode_mcap
 from rig.io.scene_geometry import frame_names, scene_geometry
 from rig.io.topics import OPTICAL_FRAME, TOPICS
-from rig.frames import make_T, quat_wxyz_to_mat, world_T_optical_from_camera, xyzw_to_wxyz
+from rig.frames import make_T, pose_dict, quat_wxyz_to_mat, world_T_optical_from_camera, xyzw_to_wxyz
+from rig.sensing.camera import Intrinsics, backproject
+from rig.sensing.cloud import crop_mask
 from conftest import node_checker
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -197,7 +201,7 @@ def _tree(msgs) -> dict:
     for m in msgs:
         for t in m.message.transforms:
             q = np.array([t.rotation.x, t.rotation.y, t.rotation.z, t.rotation.w])
-            assert abs(np.linalg.norm(q) - 1.0) < 1e-9 and q[3] >= 0.0
+            assert abs(np.linalg.norm(q) - 1.0) < 1e-6 and q[3] >= 0.0     # /tf: float32-precise values
             tree[t.child_frame_id] = (t.parent_frame_id, _T(t.translation, t.rotation))
     return tree
 
@@ -229,9 +233,15 @@ def test_tf_tree_composes_to_the_simulated_world_poses(episode, model, sim):
         for b in range(1, model.nbody):
             assert tree[names[b]][0] == names[model.body_parentid[b]]
             T = _compose(tree, names[b])
-            np.testing.assert_allclose(T[:3, 3], sim["xpos"][k][b], atol=1e-9)
-            np.testing.assert_allclose(T[:3, :3], quat_wxyz_to_mat(sim["xquat"][k][b]), atol=1e-9)
-        np.testing.assert_allclose(_compose(tree, OPTICAL_FRAME), sim["world_T_opt"][k], atol=1e-9)
+            # float32 precision on /tf (transforms.float32_precise): well under a micrometre and a microradian
+            np.testing.assert_allclose(T[:3, 3], sim["xpos"][k][b], atol=5e-7)
+            np.testing.assert_allclose(T[:3, :3], quat_wxyz_to_mat(sim["xquat"][k][b]), atol=1e-6)
+        np.testing.assert_allclose(_compose(tree, OPTICAL_FRAME), sim["world_T_opt"][k], atol=1e-6)
+    for m in tf_msgs:                       # every /tf value is a float32 value (the bits zstd cannot compress)
+        for t in m.message.transforms:
+            v = np.array([t.translation.x, t.translation.y, t.translation.z, t.rotation.x, t.rotation.y,
+                          t.rotation.z, t.rotation.w])
+            np.testing.assert_array_equal(v, v.astype(np.float32).astype(np.float64))
     # optical convention: z forward = the MuJoCo camera's -z, y down = its -y, same x
     R_opt = sim["world_T_opt"][-1][:3, :3]
     np.testing.assert_allclose(R_opt[:, 2], -sim["cam_xmat"][:, 2], atol=1e-12)
@@ -323,8 +333,10 @@ def test_images_cloud_and_grasps_round_trip(episode, streams):
     assert [(f.name, f.offset) for f in cloud.fields] == [("x", 0), ("y", 4), ("z", 8), ("red", 12),
                                                           ("green", 13), ("blue", 14), ("alpha", 15)]
     arr = np.frombuffer(cloud.data, dtype=[("xyz", "<f4", 3), ("rgba", "u1", 4)])
-    assert cloud.point_stride == 16 and len(arr) == 300
-    np.testing.assert_array_equal(arr["xyz"], streams.cloud_points.astype(np.float32))
+    assert cloud.point_stride == 16 and len(arr) == 300           # no pixel indices: every point given
+    grid = 2.0 ** -11                                             # coordinates on a 0.49 mm grid, exact in float32
+    np.testing.assert_array_equal(arr["xyz"], np.round(streams.cloud_points / grid) * grid)
+    assert np.abs(arr["xyz"] - streams.cloud_points).max() <= grid / 2
     np.testing.assert_array_equal(arr["rgba"][:, :3], np.rint(streams.cloud_colors * 255).astype(np.uint8))
     assert np.all(arr["rgba"][:, 3] == 255)
 
@@ -339,7 +351,7 @@ def test_images_cloud_and_grasps_round_trip(episode, streams):
         assert float(meta["score"]) == pytest.approx(scores[i], abs=1e-4)
         line = e.lines[0]
         np.testing.assert_allclose(_T(line.pose.position, line.pose.orientation), streams.candidates_T[i],
-                                   atol=1e-9)
+                                   atol=1e-6)                     # float32-precise poses
         assert len(e.texts) == (1 if rank < 5 else 0)
     # colour: score normalised to the episode's range, so the best is green and the worst red, whatever the range
     best, worst = cands[0].lines[0].color, cands[-1].lines[0].color
@@ -356,6 +368,28 @@ def test_images_cloud_and_grasps_round_trip(episode, streams):
     np.testing.assert_allclose(_T(sel.pose.position, sel.pose.orientation), streams.selected_T, atol=1e-9)
 
 
+def test_the_viewers_cloud_is_every_second_row_and_column(model, streams, tmp_path):
+    """With the points' pixel indices, /scan/points keeps the points on every second row and column of the depth
+    image (a quarter of a full cloud), in their order, colours with them."""
+    w, h = streams.camera_info["width"], streams.camera_info["height"]
+    rng = np.random.default_rng(4)
+    pixels = np.sort(rng.choice(w * h, 300, replace=False))
+    s = dataclasses.replace(streams, cloud_pixels=pixels)
+    path = tmp_path / "d.mcap"
+    write_episode_mcap(path, model, s)
+    cloud = _by_topic(read_episode(path), "/scan/points")[0].message
+    arr = np.frombuffer(cloud.data, dtype=[("xyz", "<f4", 3), ("rgba", "u1", 4)])
+    v, u = np.divmod(pixels, w)
+    keep = (u % 2 == 0) & (v % 2 == 0)
+    assert 0 < keep.sum() == len(arr) < 300
+    grid = 2.0 ** -11
+    np.testing.assert_array_equal(arr["xyz"], np.round(streams.cloud_points[keep] / grid) * grid)
+    np.testing.assert_array_equal(arr["rgba"][:, :3], np.rint(streams.cloud_colors[keep] * 255).astype(np.uint8))
+    for bad in (pixels[:-1], pixels.astype(float)):
+        with pytest.raises(ValueError, match="cloud_pixels"):
+            write_episode_mcap(tmp_path / "x.mcap", model, dataclasses.replace(streams, cloud_pixels=bad))
+
+
 def test_scan_streams_for_export(episode, streams, sim):
     path, _, _ = episode
     scan = read_scan_streams(path)
@@ -367,8 +401,44 @@ def test_scan_streams_for_export(episode, streams, sim):
     # composed from /tf_static (the optical frame under link2) and the /tf sample nearest the image
     dts = [abs(START_NS + int(round(t * 1e9)) - t_img) for t in streams.tf_times_s]
     np.testing.assert_allclose(scan["world_T_optical"], sim["world_T_opt"][int(np.argmin(dts))], atol=1e-9)
-    np.testing.assert_array_equal(scan["points"], streams.cloud_points.astype(np.float32))
-    np.testing.assert_array_equal(scan["colors"], np.rint(streams.cloud_colors * 255).astype(np.uint8))
+    # the cloud is computed from the depth image, its calibration and the camera pose (here, with no camera_pose
+    # in the record, the frame tree's), cropped to the workspace of the file's config.toml (here the defaults)
+    np.testing.assert_array_equal(scan["cloud_world_T_optical"], scan["world_T_optical"])
+    intr = Intrinsics(**streams.camera_info)
+    full = backproject(streams.depth_mm / 1000.0, intr, scan["world_T_optical"], streams.rgb)
+    keep = crop_mask(full.points, CloudConfig())
+    np.testing.assert_array_equal(scan["points"], full.points[keep])
+    np.testing.assert_array_equal(scan["colors"], full.colors[keep])
+    np.testing.assert_array_equal(scan["pixel_index"], full.pixel_index[keep])
+    wide = CloudConfig(crop_x_m=(-9.0, 9.0), crop_y_m=(-9.0, 9.0), crop_z_m=(-9.0, 9.0))
+    assert len(read_scan_streams(path, wide)["points"]) == np.count_nonzero(streams.depth_mm) == len(full.points)
+
+
+def test_scan_cloud_from_the_record_camera_pose_and_the_files_crop(model, streams, sim, tmp_path):
+    """The record's camera_pose (the pose the robot believed) is the cloud's; the crop is the file's
+    config.toml [cloud] box; /scan/points is not needed."""
+    world_T_opt = sim["world_T_opt"][3].copy()
+    world_T_opt[:3, 3] += [0.01, -0.02, 0.03]
+    record = dict(streams.record, camera_pose=pose_dict(world_T_opt))
+    full = backproject(streams.depth_mm / 1000.0, Intrinsics(**streams.camera_info), world_T_opt, streams.rgb)
+    y_mid = round(float(np.median(full.points[:, 1])), 3)
+    crop = f"[cloud]\ncrop_x_m = [-5.0, 5.0]\ncrop_y_m = [-5.0, {y_mid}]\ncrop_z_m = [-5.0, 5.0]\n"
+    s = dataclasses.replace(streams, record=record, cloud_points=None, cloud_colors=None, cloud_time_s=None,
+                            config_toml=streams.config_toml + crop)
+    path = tmp_path / "e.mcap"
+    write_episode_mcap(path, model, s)
+    assert "/scan/points" not in read_episode(path)["topics"]
+    scan = read_scan_streams(path)
+    np.testing.assert_allclose(scan["cloud_world_T_optical"], world_T_opt, atol=1e-12)
+    full = backproject(s.depth_mm / 1000.0, Intrinsics(**s.camera_info), scan["cloud_world_T_optical"], s.rgb)
+    keep = full.points[:, 1] <= y_mid
+    assert 0 < keep.sum() < len(full.points)
+    np.testing.assert_array_equal(scan["points"], full.points[keep])
+    np.testing.assert_array_equal(scan["colors"], full.colors[keep])
+    assert crop_config(s.config_toml).crop_y_m == (-5.0, y_mid)
+    assert crop_config(None) == CloudConfig() and crop_config("[physics]\nunknown_key = 1\n") == CloudConfig()
+    with pytest.raises(InputError, match="cloud.crop_z_m"):
+        crop_config("[cloud]\ncrop_z_m = [1.0, 0.0]\n", "x.mcap")
 
 
 def test_record_metadata_and_config(episode, streams):
