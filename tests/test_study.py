@@ -144,9 +144,12 @@ def test_the_real_layout_from_export_gives_the_journal_labels(campaign, exported
     assert np.allclose(real.grasp_pos, camp.grasp_pos) and np.allclose(real.grasp_quat, camp.grasp_quat, atol=1e-9)
     assert real.object_names == camp.object_names
     # the same scan: the clouds agree (the export's processed clouds, 1024 points, against the study's own
-    # preprocessing of the campaign's scan: two random samples of one object)
-    d = np.abs(np.median(real.points, axis=1) - np.median(camp.points, axis=1)).max()
-    assert d < 0.02
+    # preprocessing of the campaign's scan: two random samples of one surface, a few mm apart point to point;
+    # another episode's cloud is centimetres away; a median of the points is not a fair measure, a tall box's
+    # points being half on its top face)
+    from scipy.spatial import cKDTree
+    for a, b in zip(real.points, camp.points):
+        assert np.median(cKDTree(b).query(a)[0]) < 0.01
     # the real dataset's JSON files have no extension; processed clouds are used when present
     ds = tmp_path / "grasp_ds"
     shutil.copytree(exported / "grasp_ds", ds)

@@ -44,7 +44,7 @@ import numpy as np
 from rig.errors import InputError
 
 #: Bump when the preprocessing or the sample layout changes (old caches are then ignored).
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 Progress = Callable[[str], None]
 
@@ -221,36 +221,15 @@ def _progress_every(total: int) -> int:
 # --------------------------------------------------------------------------------------------------------
 
 
-def episode_depth_cloud(path: Path, record: dict) -> np.ndarray:
-    """The world-frame cloud of an episode file's scan: the depth image back-projected with the depth camera's
-    calibration and the camera pose (the record's ``camera_pose``, the pose the robot believed, else the optical
-    frame in the file's frame tree). InputError naming the file when something is missing."""
-    from rig.frames import T_from_pose_dict
-    from rig.io.mcap_reader import OPTICAL_FRAME, read_episode, world_T_frame
-    from rig.sensing.camera import Intrinsics, backproject
+def episode_depth_cloud(path: Path) -> np.ndarray:
+    """The world-frame cloud of an episode file's scan, as the robot computed it: the depth image back-projected
+    with the depth camera's calibration from its record's ``camera_pose`` (the pose the robot believed), cropped
+    to the file's workspace (:func:`rig.io.mcap_reader.scan_streams`). InputError naming the file when
+    something is missing."""
+    from rig.io.mcap_reader import read_episode, scan_streams
 
-    ep = read_episode(path, decode=False)
-    first = {}
-    for m in ep["messages"]:
-        if m.topic in ("/camera/depth/image", "/camera/depth/camera_info", "/camera/color/camera_info"):
-            first.setdefault(m.topic, m)
-    depth = first.get("/camera/depth/image")
-    info = first.get("/camera/depth/camera_info") or first.get("/camera/color/camera_info")
-    if depth is None or info is None:
-        missing = "depth image" if depth is None else "camera calibration"
-        raise InputError(f"{path}: no scan in this episode file (missing the {missing})")
     try:
-        d = depth.decoded()
-        if d.encoding != "16UC1":
-            raise InputError(f"depth image encoding {d.encoding!r}, expected 16UC1")
-        depth_mm = np.frombuffer(d.data, "<u2").reshape(d.height, d.step // 2)[:, : d.width]
-        cal = info.decoded()
-        k = cal.K
-        intr = Intrinsics(int(cal.width), int(cal.height), float(k[0]), float(k[4]), float(k[2]), float(k[5]))
-        # the pose the robot believed (its cloud's), else the camera's frame in the file's frame tree
-        world_T_opt = (T_from_pose_dict(record["camera_pose"]) if record.get("camera_pose")
-                       else world_T_frame(ep, OPTICAL_FRAME, depth.log_time_ns, where=str(path)))
-        return backproject(depth_mm.astype(np.float64) / 1000.0, intr, world_T_opt).points
+        return scan_streams(read_episode(path, decode=False), path)["points"]
     except InputError as e:
         msg = str(e)
         raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
@@ -303,7 +282,7 @@ def _load_campaign(d: Path, n_points: int, seed: int, progress: Progress) -> Sam
         if not path.is_file():
             raise InputError(f"{path}: missing (the journal lists episode {names[oid]}/{attempt:03d})")
         rng = _sample_rng(seed, oid, attempt)
-        proc = preprocess(episode_depth_cloud(path, r), None, cloud_cfg, rng)
+        proc = preprocess(episode_depth_cloud(path), None, cloud_cfg, rng)
         if proc.empty:
             b.dropped.append((oid, attempt, "no object points after preprocessing"))
         else:
