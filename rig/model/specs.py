@@ -16,7 +16,7 @@ URSCRIPT_MOVEJ_SPEED_RAD_S = 1.05                 # movej defaults
 URSCRIPT_MOVEJ_ACCEL_RAD_S2 = 1.4
 URSCRIPT_MOVEL_ACCEL_M_S2 = 1.2                   # movel default acceleration
 # MoveIt through ur_robot_driver (the same author's 2021 UR5 + 2F-85 collection code, ROS Melodic): default
-# velocity and acceleration scaling 1.0 on ur5_moveit_config's wrist joint limits (joint_limits.yaml)
+# velocity and acceleration scaling 1.0 on ur5_moveit_config's wrist joint limits (joint_limits.yaml), facts §3
 MOVEIT_WRIST_SPEED_RAD_S = 3.2
 MOVEIT_WRIST_ACCEL_RAD_S2 = 3.2
 

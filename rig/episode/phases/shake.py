@@ -1,6 +1,6 @@
 """Phase ``shake``, the stability test (after a success only; facts §1): ``wrist_3_joint`` to +90 deg, back,
 to -90 deg, back (preset ``web``: ``elbow_joint`` by 90 deg and back), at the ``shake_profile``'s speed (the
-paper gives none; default URScript's movej defaults, 1.05 rad/s and 1.4 rad/s^2).
+paper gives none; default MoveIt's unscaled wrist limits, 3.2 rad/s and 3.2 rad/s^2, facts §3).
 
 **Stable** = the object stayed secure in the hand (the real label, facts §1): through the test and the settle
 after it, neither pad lost contact (force below ``HOLD_FORCE_N``) for longer than ``contact_loss_s`` (a
