@@ -400,12 +400,28 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> Config:
         checked = {}
         if sec_name == "errors":
             values = _preset_values(values)
+        values = _renamed(sec_name, values, source)
         for key, value in values.items():
             if key not in known:
                 raise InputError(f"{source}: unknown key {sec_name}.{key}")
             checked[key] = _check_value(value, known[key], f"{sec_name}.{key}", known[key].default)
         kwargs[sec_name] = cls(**checked)
     return Config(**kwargs).validate()
+
+
+def _renamed(sec_name: str, values: dict, source: str) -> dict:
+    """Keys of earlier versions, read as their successors (a campaign's ``config.toml`` of 0.1.0 still reads):
+    ``candidates.support_walls = true/false`` is ``hidden_sides = "walls"/"none"``."""
+    if sec_name == "candidates" and "support_walls" in values:
+        values = dict(values)
+        old = values.pop("support_walls")
+        if not isinstance(old, bool):
+            raise InputError(f"{source}: candidates.support_walls = {old!r}, expected true or false")
+        if "hidden_sides" in values:
+            raise InputError(f"{source}: candidates.support_walls (0.1.0) and its successor hidden_sides are both"
+                             " given")
+        values["hidden_sides"] = "walls" if old else "none"
+    return values
 
 
 MAX_TOML_BYTES = 4 * 2**20

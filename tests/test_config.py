@@ -25,6 +25,15 @@ def test_toml_round_trip():
     assert config_from_toml(c.to_toml()) == c
 
 
+def test_a_first_release_key_reads_as_its_successor():
+    # 0.1.0 campaigns wrote candidates.support_walls; their config.toml must still read (check, report, export)
+    assert config_from_dict({"candidates": {"support_walls": True}}).candidates.hidden_sides == "walls"
+    assert config_from_dict({"candidates": {"support_walls": False}}).candidates.hidden_sides == "none"
+    for bad in ({"support_walls": "yes"}, {"support_walls": True, "hidden_sides": "prior"}):
+        with pytest.raises(InputError, match="support_walls"):
+            config_from_dict({"candidates": bad})
+
+
 @pytest.mark.parametrize("data, needle", [
     ({"gripper": {"force_n": 500}}, "gripper.force_n"),
     ({"gripper": {"speed_mm_s": 0}}, "gripper.speed_mm_s"),
