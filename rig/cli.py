@@ -107,11 +107,18 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--attempts", type=_pos_int, default=None, help="attempts per object (default 75)")
     r.add_argument("--upright", type=_nonneg_int, default=None,
                    help="upright placements per object (default 25; with --attempts alone, the same proportion)")
-    r.add_argument("--seed", type=_seed, default=0, help="campaign seed, 0..2^63-1 (default 0)")
-    r.add_argument("--workers", type=_pos_int, default=1, help="parallel worker processes (default 1)")
+    r.add_argument("--seed", default="0",
+                   help="campaign seed, 0..2^63-1 (default 0); several (0,1,2 or 0-9): one campaign per seed, in "
+                        "OUT/seed_<seed>/, all run at once")
+    r.add_argument("--workers", type=_pos_int, default=1,
+                   help="parallel worker processes (default 1; a local Ray's CPUs)")
     r.add_argument("--backend", choices=("local", "ray"), default="local")
     r.add_argument("--ray-address", default=None, help="Ray cluster address (else RAY_ADDRESS, else local)")
-    r.add_argument("--out", default="runs/campaign", help="campaign directory (default runs/campaign)")
+    r.add_argument("--ray-pip", action="store_true",
+                   help="Ray: the cluster installs the dependencies on its nodes, pinned to this machine's versions "
+                        "(default: the nodes' Python has them)")
+    r.add_argument("--out", default="runs/campaign",
+                   help="campaign directory, or the run's directory with several seeds (default runs/campaign)")
     r.add_argument("--resume", action="store_true", help="continue an interrupted campaign in --out")
     r.add_argument("--config", default=None, help="TOML configuration file")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -211,15 +218,20 @@ def _program() -> list[str]:
     return ["python", "collect.py"]
 
 
-def resume_command(a, spec) -> str:
-    """The exact command that resumes the campaign ``a`` (the parsed ``run`` arguments) started."""
+def resume_command(a, specs) -> str:
+    """The exact command that resumes the campaigns ``a`` (the parsed ``run`` arguments) started."""
+    from rig.campaign.runner import format_seeds
+    specs = specs if isinstance(specs, list | tuple) else [specs]
+    spec = specs[0]
     p = spec.config.protocol
     args = [*_program(), "run", "--objects", ",".join(spec.objects), "--attempts", str(p.attempts),
-            "--upright", str(p.upright), "--seed", str(spec.seed), "--workers", str(a.workers)]
+            "--upright", str(p.upright), "--seed", format_seeds(s.seed for s in specs), "--workers", str(a.workers)]
     if a.backend != "local":
         args += ["--backend", a.backend]
     if a.ray_address:
         args += ["--ray-address", a.ray_address]
+    if getattr(a, "ray_pip", False):
+        args.append("--ray-pip")
     args += ["--out", str(a.out)]
     if a.config:
         args += ["--config", str(a.config)]
@@ -229,22 +241,30 @@ def resume_command(a, spec) -> str:
 
 
 def _cmd_run(a) -> int:
-    from rig.campaign.runner import CONFIG, CampaignSpec, run_campaign
+    from rig.campaign.runner import CONFIG, campaign_specs, parse_seeds, run_campaigns
     if a.live and a.backend == "ray":
         raise InputError("--live: not with --backend ray (its workers may run on other machines)")
-    spec = CampaignSpec.from_args(objects=a.objects, attempts=a.attempts, upright=a.upright, seed=a.seed,
-                                  config_path=a.config, out=a.out)
-    live = _live_options(a, ports=max(1, min(a.workers, len(spec.objects))))
+    if a.ray_pip and a.backend != "ray":
+        raise InputError("--ray-pip: needs --backend ray")
+    seeds = parse_seeds(a.seed)
+    specs = campaign_specs(objects=a.objects, attempts=a.attempts, upright=a.upright, seeds=seeds,
+                           config_path=a.config, out=a.out)
+    live = _live_options(a, ports=max(1, min(a.workers, len(specs) * len(specs[0].objects))))
     try:
-        summary = run_campaign(spec, workers=a.workers, backend=a.backend, ray_address=a.ray_address,
-                               resume=a.resume, progress=not a.no_progress, live=live)
+        summaries = run_campaigns(specs, workers=a.workers, backend=a.backend, ray_address=a.ray_address,
+                                  resume=a.resume, progress=not a.no_progress, live=live,
+                                  root=None if len(specs) == 1 else Path(a.out), ray_pip=a.ray_pip)
     except InputError:
         raise
     except BaseException as e:
-        if isinstance(e, Exception | KeyboardInterrupt) and (spec.out / CONFIG).is_file():
-            e.resume_hint = resume_command(a, spec)
+        if isinstance(e, Exception | KeyboardInterrupt) and any((s.out / CONFIG).is_file() for s in specs):
+            e.resume_hint = resume_command(a, specs)
         raise
-    print(json.dumps(summary["total"]))
+    if len(specs) == 1:
+        print(json.dumps(summaries[0]["total"]))
+    else:
+        for spec, summary in zip(specs, summaries):
+            print(json.dumps({"seed": spec.seed, "out": str(spec.out), **summary["total"]}))
     return 0
 
 

@@ -36,6 +36,10 @@ def read_campaign_config(directory: Path) -> tuple[Config, dict[str, Any]]:
     it is missing, unreadable, not UTF-8, not TOML, or its ``[campaign]`` table is malformed)."""
     p = Path(directory) / CONFIG
     if not p.exists() and not p.is_symlink():
+        inner = _seed_campaigns(Path(directory))
+        if inner:
+            raise InputError(f"{directory}: not a campaign directory (no {CONFIG}) but a run of several seeds: give "
+                             f"one of its campaigns ({', '.join(inner[:3])}{', ...' if len(inner) > 3 else ''})")
         raise InputError(f"{directory}: not a campaign directory (no {CONFIG})")
     _regular(p, "campaign config")
     text = read_toml_text(p, what="campaign config")
@@ -48,6 +52,15 @@ def read_campaign_config(directory: Path) -> tuple[Config, dict[str, Any]]:
         raise InputError(f"{p}: no [campaign] table")
     _check_campaign_table(camp, p)
     return config_from_dict(data, source=str(p)), camp
+
+
+def _seed_campaigns(directory: Path) -> list[str]:
+    """The campaign directories ``seed_<seed>/`` of a run of several seeds (``run --seed 0,1,...``), by seed."""
+    try:
+        names = [e.name for e in directory.iterdir() if e.name.startswith("seed_") and (e / CONFIG).is_file()]
+    except OSError:
+        return []
+    return sorted(names, key=lambda n: (len(n), n))
 
 
 def _check_campaign_table(camp: dict[str, Any], p: Path) -> None:

@@ -21,6 +21,14 @@ same record (:func:`rig.campaign.check.file_problem`). From an object's first re
 run again (each such decision is printed on stderr); a journal line cut by a kill is dropped, and the temporary
 files of an interrupted writer are removed.
 
+Several campaigns at once (:func:`run_campaigns`, ``run --seed 0,1,2``): one campaign per seed, each in its own
+directory ``DIR/seed_<seed>/`` (a normal campaign directory: ``check``, ``report``, ``export`` and a one-seed
+``--resume`` take it as it is), run together: every (seed, object) is a stream, all the streams share the
+workers (local or Ray), each still sequential. ``DIR`` holds the seeds' directories and its own ``.lock`` (one
+writer for the whole run). A fresh run needs a new or empty ``DIR``; ``--resume`` continues each seed's campaign
+that is there (verified as above) and starts the seeds that are not there yet. A campaign's results depend only on
+its own seed, configuration and objects, so each seed's directory is the one a run of that seed alone gives.
+
 Stopping: SIGINT (Ctrl-C), SIGTERM and SIGHUP all stop a run the same way (:class:`CampaignInterrupted`, a
 ``KeyboardInterrupt``): the worker processes are ended (a worker removes its temporary file as it stops, and dies
 with its parent even after a kill -9), every finished episode stays in the journal, and nothing is left under a
@@ -30,6 +38,7 @@ final name that is not whole. A signal that was ignored when the run started (``
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import multiprocessing as mp
 import os
@@ -52,11 +61,14 @@ from rig.errors import InputError
 from rig.io.atomic import atomic_write
 from rig.signals import Interrupted, stop_on_signals
 
-__all__ = ["CONFIG", "JOURNAL", "SUMMARY", "CampaignInterrupted", "CampaignSpec", "ObjectJob", "mcap_path",
-           "prepare", "read_campaign_config", "read_journal", "run_campaign", "run_object_job", "summarize"]
+__all__ = ["CONFIG", "JOURNAL", "SUMMARY", "CampaignInterrupted", "CampaignSpec", "ObjectJob", "campaign_specs",
+           "format_seeds", "mcap_path", "parse_seeds", "prepare", "read_campaign_config", "read_journal",
+           "run_campaign", "run_campaigns", "run_object_job", "seed_dir", "summarize"]
 
 #: The largest campaign seed: TOML integers are signed 64-bit, and the seed is stored in config.toml.
 MAX_SEED = 2**63 - 1
+#: The most campaigns one run takes (``--seed 0-9999``: 15 million episodes of the default protocol).
+MAX_SEEDS = 10_000
 
 
 @dataclass(frozen=True)
@@ -107,6 +119,73 @@ class CampaignSpec:
         d = self.config.to_dict()
         d["campaign"] = self.campaign_table()
         return tomli_w.dumps(d)
+
+
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``--seed``: one seed, or several as a comma-separated list whose items may be inclusive ranges ``A-B``
+    (``0,1,2``, ``0-9``, ``3,10-12``); each 0..2^63-1, none twice, at most :data:`MAX_SEEDS`."""
+    seeds: list[int] = []
+    items = str(text).split(",")
+    for item in items:
+        item = item.strip()
+        lo, dash, hi = item.partition("-")
+        try:
+            a = int(lo.strip(), 10)
+            b = int(hi.strip(), 10) if dash else a
+        except ValueError:
+            raise InputError(f"--seed {text}: {item!r} is not a seed (an integer, or a range A-B)") from None
+        for v in (a, b):
+            if not 0 <= v <= MAX_SEED:
+                raise InputError(f"--seed {text}: {v} is outside 0..2^63-1")
+        if b < a:
+            raise InputError(f"--seed {text}: the range {item} runs backwards")
+        if len(seeds) + (b - a + 1) > MAX_SEEDS:
+            raise InputError(f"--seed {text}: more than {MAX_SEEDS} seeds")
+        seeds.extend(range(a, b + 1))
+    if len(set(seeds)) != len(seeds):
+        twice = next(v for v in seeds if seeds.count(v) > 1)
+        raise InputError(f"--seed {text}: seed {twice} is given twice")
+    return tuple(seeds)
+
+
+def format_seeds(seeds) -> str:
+    """The ``--seed`` text of ``seeds`` (runs of three or more consecutive seeds as ranges):
+    ``parse_seeds(format_seeds(s)) == tuple(s)``."""
+    out, seeds, i = [], list(seeds), 0
+    while i < len(seeds):
+        j = i
+        while j + 1 < len(seeds) and seeds[j + 1] == seeds[j] + 1:
+            j += 1
+        if j - i >= 2:
+            out.append(f"{seeds[i]}-{seeds[j]}")
+        else:
+            out += [str(v) for v in seeds[i:j + 1]]
+        i = j + 1
+    return ",".join(out)
+
+
+def seed_dir(root: str | Path, seed: int) -> Path:
+    """The campaign directory of ``seed`` in a run of several seeds into ``root``."""
+    return Path(root) / f"seed_{int(seed)}"
+
+
+def campaign_specs(objects: str, attempts: int | None, upright: int | None, seeds, config_path: str | None,
+                   out: str | Path) -> list[CampaignSpec]:
+    """The campaigns of ``run``: one seed, a campaign in ``out``; several, one campaign per seed in
+    ``out/seed_<seed>/`` (:func:`seed_dir`), all with the same configuration and objects."""
+    seeds = (seeds,) if isinstance(seeds, int) else tuple(seeds)
+    if not seeds:
+        raise InputError("--seed: no seed given")
+    if str(out).strip() == "":
+        raise InputError("--out '': an empty directory name (give the campaign directory)")
+    first = CampaignSpec.from_args(objects, attempts, upright, seeds[0], config_path,
+                                   out if len(seeds) == 1 else seed_dir(out, seeds[0]))
+    rest = []
+    for s in seeds[1:]:
+        if isinstance(s, bool) or not isinstance(s, int) or not 0 <= s <= MAX_SEED:
+            raise InputError(f"--seed {s}: expected an integer 0..2^63-1")
+        rest.append(dataclasses.replace(first, seed=int(s), out=seed_dir(out, s)))
+    return [first, *rest]
 
 
 #: A stop signal ended the run (:mod:`rig.signals`: SIGINT, SIGTERM and SIGHUP all take the path of Ctrl-C).
@@ -212,7 +291,9 @@ def _die_with_parent(parent_pid: int) -> None:
         raise CampaignInterrupted(signal.SIGTERM)
 
 
-def _local_worker(jobs: "mp.Queue", results: "mp.Queue", out_dir: str, parent_pid: int, live=None) -> None:
+def _local_worker(jobs: "mp.Queue", results: "mp.Queue", parent_pid: int, live=None) -> None:
+    """A local worker process: takes streams ((campaign key, campaign directory, job)) until none is left and
+    writes their episode files into their campaign directories; records go back on ``results``."""
     def stop(signum, frame):
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         raise CampaignInterrupted(signum)
@@ -223,11 +304,11 @@ def _local_worker(jobs: "mp.Queue", results: "mp.Queue", out_dir: str, parent_pi
         _die_with_parent(parent_pid)
         while True:
             try:
-                job = jobs.get_nowait()
+                key, out_dir, job = jobs.get_nowait()
             except queue.Empty:
                 return
             for record, _ in run_object_job(job, Path(out_dir), live):
-                results.put(("record", record))
+                results.put(("record", (key, record)))
     except KeyboardInterrupt as e:   # stopped by the parent (or Ctrl-C): the episode's temporary file is gone
         results.cancel_join_thread()
         results.put(("stopped", getattr(e, "signal_name", "SIGINT")))
@@ -383,10 +464,33 @@ def verified_records(spec: CampaignSpec) -> list[dict]:
     return kept
 
 
-def open_campaign(spec: CampaignSpec, resume: bool) -> tuple[CampaignLock, list[dict], list[ObjectJob]]:
+@dataclass
+class OpenCampaign:
+    """A campaign opened for writing: its lock (held), the records resume keeps, the streams left to run, and
+    what a fresh open created (so that a refusal can take it back)."""
+
+    spec: CampaignSpec
+    lock: CampaignLock
+    kept: list[dict]
+    jobs: list[ObjectJob]
+    fresh: bool = False
+    made: tuple[Path, ...] = ()
+
+    def undo(self) -> None:
+        """Take back a fresh open (its config.toml and the folders it made) and release the lock; a resumed
+        campaign is only released."""
+        if self.fresh:
+            with contextlib.suppress(OSError):
+                (self.spec.out / CONFIG).unlink(missing_ok=True)
+            _undo_dirs(list(self.made))
+        self.lock.release()
+
+
+def open_campaign(spec: CampaignSpec, resume: bool, preflighted: bool = False) -> OpenCampaign:
     """Lock the campaign directory, write (fresh) or verify (resume) what it holds, and list the remaining work.
     Refusals (InputError) leave the directory as it was."""
     out = spec.out
+    made: list[Path] = []
     if resume:
         if not (out / CONFIG).exists():
             raise InputError(f"--resume: {out} holds no campaign (no {CONFIG})")
@@ -407,7 +511,8 @@ def open_campaign(spec: CampaignSpec, resume: bool) -> tuple[CampaignLock, list[
             raise
     else:
         _check_fresh_out(out)
-        preflight(spec.config, spec.config_source)
+        if not preflighted:
+            preflight(spec.config, spec.config_source)
         made = _make_dirs(out)
         # refused here, the directory belongs to the run that holds the lock: leave it alone
         lock = CampaignLock.acquire(out, "--out")
@@ -432,64 +537,148 @@ def open_campaign(spec: CampaignSpec, resume: bool) -> tuple[CampaignLock, list[
         jobs.append(ObjectJob(config_toml=spec.config.to_toml(), object_name=name, object_id=oid,
                               campaign_seed=spec.seed, attempts=p.attempts, upright=p.upright,
                               start_attempt=len(done), history=hist))
-    return lock, kept, jobs
+    return OpenCampaign(spec, lock, kept, jobs, fresh=not resume, made=tuple(made))
+
+
+def open_campaigns(specs: list[CampaignSpec], resume: bool, root: Path | None = None
+                   ) -> tuple[CampaignLock | None, list[OpenCampaign]]:
+    """Open every campaign of a run (:func:`open_campaign`); with ``root`` (a run of several seeds) under the
+    lock of ``root`` itself, a fresh run into a new or empty ``root``, a resumed one continuing the seeds that are
+    there and starting the others. A refusal takes back whatever this call created and releases every lock."""
+    if root is None:
+        return None, [open_campaign(specs[0], resume)]
+    root = Path(root)
+    made: list[Path] = []
+    if resume:
+        if not root.is_dir():
+            raise InputError(f"--resume: {root} is not a directory")
+        present = [s for s in specs if (s.out / CONFIG).exists() or (s.out / CONFIG).is_symlink()]
+        if not present:
+            raise InputError(f"--resume: {root} holds none of these campaigns (no "
+                             f"{specs[0].out.name}/{CONFIG}, ...): start them without --resume")
+    else:
+        _check_fresh_out(root)
+        preflight(specs[0].config, specs[0].config_source)
+        made = _make_dirs(root)
+    try:
+        root_lock = CampaignLock.acquire(root, "--out")
+    except BaseException:
+        _undo_dirs(made)
+        raise
+    opened: list[OpenCampaign] = []
+    try:
+        if not resume:
+            _check_fresh_out(root)         # again, under the lock
+        checked = not resume
+        for spec in specs:
+            if resume and ((spec.out / CONFIG).exists() or (spec.out / CONFIG).is_symlink()):
+                opened.append(open_campaign(spec, resume=True))
+                continue
+            if not checked:
+                preflight(spec.config, spec.config_source)
+                checked = True
+            if resume:
+                warn(f"resume: {spec.out} holds no campaign yet: seed {spec.seed} starts")
+            opened.append(open_campaign(spec, resume=False, preflighted=True))
+    except BaseException:
+        for o in reversed(opened):
+            o.undo()
+        _undo_dirs(made)
+        root_lock.release()
+        raise
+    return root_lock, opened
 
 
 def prepare(spec: CampaignSpec, resume: bool) -> tuple[list[dict], list[ObjectJob]]:
     """Validate the output directory, write/compare config.toml, and list the remaining work (the lock is
     released at once: :func:`run_campaign` holds it for the run)."""
-    lock, kept, jobs = open_campaign(spec, resume)
-    lock.release()
-    return kept, jobs
+    o = open_campaign(spec, resume)
+    o.lock.release()
+    return o.kept, o.jobs
 
 
 def run_campaign(spec: CampaignSpec, workers: int = 1, backend: str = "local", ray_address: str | None = None,
-                 resume: bool = False, progress: bool = True, live=None) -> dict[str, Any]:
+                 resume: bool = False, progress: bool = True, live=None, ray_pip: bool = False) -> dict[str, Any]:
     """Run (or resume) a campaign; returns the summary. ``live`` (:class:`rig.io.live.LiveOptions`, local
-    backend): serve the episodes live, local worker k on port + k."""
+    backend): serve the episodes live, local worker k on port + k. ``ray_pip``: see :func:`run_campaigns`."""
+    return run_campaigns([spec], workers, backend, ray_address, resume, progress, live, ray_pip=ray_pip)[0]
+
+
+def run_campaigns(specs: list[CampaignSpec], workers: int = 1, backend: str = "local",
+                  ray_address: str | None = None, resume: bool = False, progress: bool = True, live=None,
+                  root: str | Path | None = None, ray_pip: bool = False) -> list[dict[str, Any]]:
+    """Run (or resume) several campaigns at once, all their streams sharing the workers; returns each one's
+    summary, in order. One campaign: ``root`` None and the campaign in its own ``out``; several (one per seed):
+    ``root`` the run's directory and each ``spec.out`` in it (:func:`campaign_specs`). ``ray_pip`` (Ray
+    backend): the cluster installs the dependencies, pinned to this machine's versions
+    (:mod:`rig.campaign.ray_backend`)."""
+    if not specs:
+        raise InputError("no campaign to run")
+    if root is None and len(specs) > 1:
+        raise InputError("several campaigns need the run's directory (root)")
+    versions = None
     if backend == "ray":
         from rig.campaign.ray_backend import connect_ray
-        connect_ray(ray_address, workers)   # before anything is written: a bad address writes nothing
+        # before anything is written: a bad address or a cluster without our dependencies writes nothing
+        versions = connect_ray(ray_address, workers, pip=ray_pip)
     with stop_on_signals():
-        lock, kept, jobs = open_campaign(spec, resume)
+        root_lock, opened = open_campaigns(specs, resume, None if root is None else Path(root))
         try:
-            return _run(spec, kept, jobs, workers, backend, ray_address, progress, live)
+            return _run(opened, workers, backend, ray_address, progress, live, versions)
         finally:
-            lock.release()
+            for o in opened:
+                o.lock.release()
+            if root_lock is not None:
+                root_lock.release()
 
 
-def _run(spec, kept, jobs, workers, backend, ray_address, progress, live=None) -> dict[str, Any]:
-    out = spec.out
-    ids = dict(zip(spec.objects, spec.object_ids))
-    total = len(spec.objects) * spec.config.protocol.attempts
-    bar = Progress(total, len(kept), progress)
-    # rewrite the journal with the kept records only (drops a cut line and what failed verification), then append
-    write_journal(out, canonical_order(kept, ids))
-    records = list(kept)
+def _remaining(stream: tuple[int, Path, ObjectJob]) -> int:
+    job = stream[2]
+    return job.attempts - job.start_attempt
+
+
+def _run(opened: list[OpenCampaign], workers, backend, ray_address, progress, live=None,
+         versions=None) -> list[dict[str, Any]]:
+    ids = [dict(zip(o.spec.objects, o.spec.object_ids)) for o in opened]
+    total = sum(len(o.spec.objects) * o.spec.config.protocol.attempts for o in opened)
+    bar = Progress(total, sum(len(o.kept) for o in opened), progress)
+    # rewrite each journal with the kept records only (drops a cut line and what failed verification), then append
+    for o, oid in zip(opened, ids):
+        write_journal(o.spec.out, canonical_order(o.kept, oid))
+    records = [list(o.kept) for o in opened]
+    # every stream of every campaign, longest first so that the workers stay busy to the end (a stable sort:
+    # ties keep the campaigns' order, then the objects')
+    streams = sorted(((k, o.spec.out, job) for k, o in enumerate(opened) for job in o.jobs),
+                     key=lambda s: -_remaining(s))
     try:
-        with JournalAppender(out) as journal:
-            def journal_record(record: dict) -> None:
-                journal.append(record)
-                records.append(record)
+        with contextlib.ExitStack() as stack:
+            journals = [stack.enter_context(JournalAppender(o.spec.out)) for o in opened]
+
+            def journal_record(key: int, record: dict) -> None:
+                journals[key].append(record)
+                records[key].append(record)
                 bar.add(record)
 
-            if jobs:
+            if streams:
                 if backend == "ray":
                     from rig.campaign.ray_backend import run_ray
-                    run_ray(jobs, out, workers, ray_address, journal_record)
-                elif workers <= 1 or len(jobs) == 1:
-                    for job in jobs:
+                    run_ray(streams, workers, ray_address, journal_record, versions)
+                elif workers <= 1 or len(streams) == 1:
+                    for key, out, job in streams:
                         for record, _ in run_object_job(job, out, live):
-                            journal_record(record)
+                            journal_record(key, record)
                 else:
-                    _run_local_pool(jobs, out, workers, journal_record, live)
+                    _run_local_pool(streams, workers, journal_record, live)
     finally:
         bar.close()
-    records = canonical_order(records, ids)
-    write_journal(out, records)
-    summary = summarize(records, list(spec.objects))
-    atomic_write(out / SUMMARY, json.dumps(summary, indent=2) + "\n")
-    return summary
+    summaries = []
+    for o, oid, recs in zip(opened, ids, records):
+        recs = canonical_order(recs, oid)
+        write_journal(o.spec.out, recs)
+        summary = summarize(recs, list(o.spec.objects))
+        atomic_write(o.spec.out / SUMMARY, json.dumps(summary, indent=2) + "\n")
+        summaries.append(summary)
+    return summaries
 
 
 # One worker = one core: keep the numeric libraries and Mesa's software rasteriser single-threaded inside
@@ -497,19 +686,20 @@ def _run(spec, kept, jobs, workers, backend, ray_address, progress, live=None) -
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}
 
 
-def _run_local_pool(jobs: list[ObjectJob], out: Path, workers: int, journal_record, live=None) -> None:
+def _run_local_pool(streams: list[tuple[int, Path, ObjectJob]], workers: int, journal_record, live=None) -> None:
+    """Run ``streams`` ((campaign key, campaign directory, job), in the order given) on ``workers`` local processes;
+    ``journal_record(key, record)`` for each finished episode."""
     ctx = mp.get_context("spawn")
     saved = {k: os.environ.get(k) for k in WORKER_ENV}
     for k, v in WORKER_ENV.items():
         os.environ.setdefault(k, v)   # inherited by the spawned workers
     jq: mp.Queue = ctx.Queue()
     rq: mp.Queue = ctx.Queue()
-    # longest streams first so that the pool stays busy to the end
-    for job in sorted(jobs, key=lambda j: -(j.attempts - j.start_attempt)):
-        jq.put(job)
-    n = min(workers, len(jobs))
+    for key, out, job in streams:
+        jq.put((key, str(out), job))
+    n = min(workers, len(streams))
     procs = [ctx.Process(target=_local_worker, daemon=True,
-                         args=(jq, rq, str(out), os.getpid(), None if live is None else live.for_worker(k)))
+                         args=(jq, rq, os.getpid(), None if live is None else live.for_worker(k)))
              for k in range(n)]
     state: dict[str, Any] = {"running": n, "error": None}
     try:
@@ -525,7 +715,7 @@ def _run_local_pool(jobs: list[ObjectJob], out: Path, workers: int, journal_reco
 
         def handle(kind: str, payload) -> None:
             if kind == "record":
-                journal_record(payload)
+                journal_record(*payload)
             elif kind == "oserror":
                 state["error"] = state["error"] or OSError(*payload)
             elif kind == "stopped":
