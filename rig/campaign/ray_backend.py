@@ -118,18 +118,29 @@ def worker_report(expected: dict[str, str]) -> dict:
             continue
         if have != want:
             problems.append(f"{name} {have} (the driver has {want})")
+    data = {}
+    try:
+        sources = package_sources()
+    except ImportError as e:           # a dependency missing: said above
+        sources = {}
+        if not problems:
+            problems.append(f"the rig cannot be imported ({e})")
+    for name, d in sources.items():
+        data[name] = str(d)
+        if not d.is_dir():
+            problems.append(f"{d} is missing (the package arrived without its {name}/)")
     try:
         import ray
         node = ray.util.get_node_ip_address()
     except Exception:
         node = "?"
     return {"rig": str(Path(rig.__file__).resolve()), "cwd": str(Path.cwd().resolve()), "node": node,
-            "python": sys.version.split()[0], "problems": problems}
+            "python": sys.version.split()[0], "data": data, "problems": problems}
 
 
 def mismatch_text(report: dict) -> str:
-    return (f"the Ray worker on node {report['node']} has other versions of the rig's dependencies: "
-            f"{'; '.join(report['problems'])}. Give the nodes the driver's versions, or run with --ray-pip")
+    return (f"the Ray worker on node {report['node']} differs from the driver: {'; '.join(report['problems'])}. "
+            f"Give the nodes the driver's versions of the dependencies, or run with --ray-pip")
 
 
 def connect_ray(ray_address: str | None, workers: int, pip: bool = False) -> dict[str, str]:
@@ -152,7 +163,9 @@ def connect_ray(ray_address: str | None, workers: int, pip: bool = False) -> dic
             if address:
                 ray.init(address=address, log_to_driver=False, runtime_env=env)
             else:
-                ray.init(num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False, runtime_env=env)
+                # "local": a new private instance, even where a cluster started by `ray start` is running
+                ray.init(address="local", num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False,
+                         runtime_env=env)
         except (ConnectionError, RuntimeError, ValueError) as e:
             raise InputError(f"--ray-address {address}: cannot connect to a Ray cluster ({e})") from None
         # the package is in the cluster's store once ray.init returns: the copy can go
