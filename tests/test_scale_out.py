@@ -203,3 +203,46 @@ def test_scaling_and_cost_figures_have_their_shape():
     assert "100,000 episodes" in format_cost(c)
     cost = run_cost(100_000, 0.5, 1.5e6, 2e3)
     assert cost["core_hours"] == pytest.approx(100_000 * 0.5 / 3600) and cost["disk_gb"] == pytest.approx(150.2)
+
+
+def test_several_seeds_stopped_by_sigterm_resume_with_the_printed_command(two_seeds, tmp_path):
+    import shlex
+    import signal
+    import subprocess
+    import sys
+    import time
+    both, alone, _ = two_seeds
+    d = tmp_path / "stopped"
+    p = subprocess.Popen([sys.executable, str(ROOT / "collect.py"), "run", *ONE, "--seed", "3,4", "--workers", "2",
+                          "--out", str(d), "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while time.time() - t0 < 300 and p.poll() is None:
+            lines = sum(len(j.read_text().splitlines()) for j in d.glob("seed_*/episodes.jsonl"))
+            if lines >= 1:
+                break
+            time.sleep(0.05)
+        assert p.poll() is None, "the run ended before the test could stop it"
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 1, err[-3000:]
+    last = err.strip().splitlines()[-1]
+    assert "interrupted by SIGTERM" in last and "--seed 3,4" in last and "--resume" in last
+    cmd = shlex.split(last.split("resume with: ", 1)[1])
+    r = subprocess.run([sys.executable, *cmd[1:]], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for s in (3, 4):
+        assert comparable(d / f"seed_{s}") == comparable(alone[s])
+        assert check_campaign(d / f"seed_{s}") == []
+
+
+@pytest.mark.parametrize("address", ["127.0.0.1:1", "no-such-host.invalid:6379"])
+def test_an_address_where_no_cluster_answers_is_refused_at_once(tmp_path, address):
+    pytest.importorskip("ray")
+    d = tmp_path / "out"
+    r = collect("run", *ONE, "--backend", "ray", "--ray-address", address, "--out", d)
+    refused(r, address)
+    assert not d.exists()

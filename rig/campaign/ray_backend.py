@@ -157,6 +157,8 @@ def connect_ray(ray_address: str | None, workers: int, pip: bool = False) -> dic
     if ray.is_initialized():
         return versions
     address = ray_address or os.environ.get("RAY_ADDRESS")
+    if address:
+        _check_reachable(address, "--ray-address" if ray_address else "RAY_ADDRESS")
     with tempfile.TemporaryDirectory(prefix="rig-ray-package-") as td:
         env = runtime_env(stage_package(Path(td) / "package"), pip=pip, versions=versions)
         try:
@@ -167,7 +169,9 @@ def connect_ray(ray_address: str | None, workers: int, pip: bool = False) -> dic
                 ray.init(address="local", num_cpus=max(1, workers), include_dashboard=False, log_to_driver=False,
                          runtime_env=env)
         except (ConnectionError, RuntimeError, ValueError) as e:
-            raise InputError(f"--ray-address {address}: cannot connect to a Ray cluster ({e})") from None
+            if address:
+                raise InputError(f"--ray-address {address}: cannot connect to a Ray cluster ({e})") from None
+            raise InputError(f"--backend ray: cannot start a local Ray ({e})") from None
         # the package is in the cluster's store once ray.init returns: the copy can go
     probe = ray.remote(num_cpus=1, runtime_env=task_env())(worker_report)
     try:
@@ -175,14 +179,32 @@ def connect_ray(ray_address: str | None, workers: int, pip: bool = False) -> dic
     except ray.exceptions.RuntimeEnvSetupError as e:
         ray.shutdown()
         raise InputError(f"--backend ray: the cluster cannot set up the job's runtime environment"
-                         f"{' (--ray-pip)' if pip else ''}: {_first_lines(str(e))}") from None
+                         f"{' (--ray-pip)' if pip else ''}: {_last_lines(str(e))}") from None
+    except ray.exceptions.RayError as e:
+        ray.shutdown()
+        raise InputError(f"--backend ray: a worker could not run the rig: {_last_lines(str(e))}") from None
     if report["problems"]:
         ray.shutdown()
         raise InputError(f"--backend ray: {mismatch_text(report)}")
     return versions
 
 
-def _first_lines(text: str, n: int = 6) -> str:
+def _check_reachable(address: str, what: str = "--ray-address", timeout_s: float = 5.0) -> None:
+    """A ``HOST:PORT`` address where nothing listens is refused at once (InputError): Ray itself would retry for
+    minutes. Other forms (``auto``, ``ray://...``) are left to Ray."""
+    import socket
+    m = re.fullmatch(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):([0-9]{1,5})", address.strip())
+    if not m:
+        return
+    host, port = m.group(1).strip("[]"), int(m.group(2))
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as e:
+        raise InputError(f"{what} {address}: no Ray cluster answers there "
+                         f"({e.strerror or type(e).__name__})") from None
+
+
+def _last_lines(text: str, n: int = 6) -> str:
     lines = [x for x in text.strip().splitlines() if x.strip()]
     return " | ".join(lines[-n:])
 

@@ -27,6 +27,7 @@ import dataclasses
 import json
 import os
 import resource
+import shutil
 import sys
 import tempfile
 import time
@@ -53,13 +54,15 @@ def _comparable(directory: Path) -> list[dict]:
 
 def measure_scaling(workers: Sequence[int] = DEFAULT_WORKERS, seeds: Sequence[int] = DEFAULT_SEEDS,
                     objects: str = DEFAULT_OBJECTS, attempts: int = DEFAULT_ATTEMPTS,
-                    config_path: str | None = None) -> dict[str, Any]:
+                    config_path: str | None = None, repeat: int = 1) -> dict[str, Any]:
     """Episodes per second of one workload (``seeds`` x ``objects``, ``attempts`` each, written to a temporary
     directory) on a fresh local Ray cluster with each number of ``workers`` processes. Returns::
 
-        {"streams", "episodes", "cores", "limit", "points": [{"workers", "wall_s", "episodes_per_s",
-         "speedup", "efficiency"}], "identical", "goals"}
+        {"streams", "episodes", "cores", "limit", "points": [{"workers", "wall_s", "walls_s", "episodes_per_s",
+         "speedup", "efficiency"}], "identical", "goals", "repeat"}
 
+    With ``repeat`` > 1 the worker counts are run in turn that many times (1, 2, ..., 1, 2, ...) and each point
+    keeps its best run (the least disturbed by other load on a shared machine; ``walls_s`` has them all).
     ``speedup`` is against the first entry of ``workers`` (give 1 first); ``efficiency`` = speedup /
     (min(workers, limit) / min(first, limit)). Needs ray; the caller must not have initialised Ray."""
     import ray
@@ -76,9 +79,12 @@ def measure_scaling(workers: Sequence[int] = DEFAULT_WORKERS, seeds: Sequence[in
     reference = None
     identical = True
     streams = episodes = 0
+    if repeat < 1:
+        raise InputError(f"repeat {repeat}: expected at least 1")
+    walls: dict[int, list[float]] = {n: [] for n in counts}
     with tempfile.TemporaryDirectory(prefix="rig-scaling-") as td:
-        for n in counts:
-            root = Path(td) / f"workers_{n}"
+        for k, n in enumerate(counts * repeat):
+            root = Path(td) / f"run_{k}_workers_{n}"
             specs = campaign_specs(objects, attempts, None, tuple(seeds), config_path, root)
             if len(specs) == 1:      # one seed: the layout of several all the same (one code path)
                 specs = [dataclasses.replace(specs[0], out=seed_dir(root, specs[0].seed))]
@@ -96,20 +102,25 @@ def measure_scaling(workers: Sequence[int] = DEFAULT_WORKERS, seeds: Sequence[in
                 reference = runs
             else:
                 identical = identical and runs == reference
-            points.append({"workers": n, "wall_s": wall, "episodes_per_s": episodes / wall})
+            walls[n].append(wall)
+            shutil.rmtree(root, ignore_errors=True)
+    for n in dict.fromkeys(counts):
+        points.append({"workers": n, "wall_s": min(walls[n]), "walls_s": walls[n],
+                       "episodes_per_s": episodes / min(walls[n])})
     limit = min(streams, cores)
     base = points[0]
     for p in points:
         p["speedup"] = p["episodes_per_s"] / base["episodes_per_s"]
         p["efficiency"] = p["speedup"] / (min(p["workers"], limit) / min(base["workers"], limit))
     return {"streams": streams, "episodes": episodes, "cores": cores, "limit": limit, "points": points,
-            "identical": identical, "goals": dict(GOALS)}
+            "identical": identical, "goals": dict(GOALS), "repeat": repeat}
 
 
 def format_scaling(r: dict[str, Any]) -> str:
     """The scaling figures as a table, each against its goal."""
+    best = f"; best of {r['repeat']} runs each" if r.get("repeat", 1) > 1 else ""
     lines = [f"Ray, local cluster: {r['streams']} streams, {r['episodes']} episodes per run, {r['cores']} cores; "
-             f"throughput can grow up to min(streams, cores) = {r['limit']} workers (start-up included)",
+             f"throughput can grow up to min(streams, cores) = {r['limit']} workers (start-up included{best})",
              f"{'workers':>8}{'wall s':>9}{'ep/s':>8}{'x first':>9}{'efficiency':>12}  goal"]
     for p in r["points"]:
         beyond = p["workers"] > r["limit"]
@@ -192,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", default=",".join(map(str, DEFAULT_SEEDS)), help="campaign seeds (default 0,1)")
     p.add_argument("--objects", default=DEFAULT_OBJECTS, help=f"objects (default {DEFAULT_OBJECTS})")
     p.add_argument("--attempts", type=int, default=DEFAULT_ATTEMPTS, help="attempts per stream (default 6)")
+    p.add_argument("--repeat", type=int, default=1, help="run the worker counts in turn this many times, keep each "
+                   "one's best (default 1)")
     p.add_argument("--cost", action="store_true", help="measure the cost per episode instead (a local campaign: "
                    "--cost-objects x --cost-attempts with --cost-workers)")
     p.add_argument("--cost-objects", default="all")
@@ -209,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
                 counts = [int(x) for x in a.workers.split(",")]
             except ValueError:
                 raise InputError(f"--workers {a.workers}: expected worker counts such as 1,2,3,4") from None
-            r = measure_scaling(counts, parse_seeds(a.seeds), a.objects, a.attempts)
+            r = measure_scaling(counts, parse_seeds(a.seeds), a.objects, a.attempts, repeat=a.repeat)
             text = format_scaling(r)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
