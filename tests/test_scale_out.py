@@ -194,10 +194,11 @@ def test_several_seeds_on_the_cluster_equal_each_seed_alone_locally(cluster, two
 def test_scaling_and_cost_figures_have_their_shape():
     pytest.importorskip("ray")
     from rig.campaign.scaling import format_cost, format_scaling, measure_episode_cost, measure_scaling, run_cost
-    r = measure_scaling(workers=(1, 2), seeds=(0,), objects="salt", attempts=1)
+    r = measure_scaling(workers=(1, 2), seeds=(0,), objects="salt", attempts=1, local=True)
     assert r["streams"] == 1 and r["episodes"] == 1 and r["limit"] == 1 and r["identical"]
     assert [p["workers"] for p in r["points"]] == [1, 2] and all(p["episodes_per_s"] > 0 for p in r["points"])
-    assert "no gain past 1" in format_scaling(r)
+    assert all(p["ray_vs_local"] > 0 for p in r["points"])
+    assert "no gain past 1" in format_scaling(r) and "Ray/local" in format_scaling(r)
     c = measure_episode_cost("salt", 1, workers=1)
     assert c["episodes"] == 1 and c["core_s_per_episode"] > 0 and c["mcap_bytes_per_episode"] > 100_000
     assert "100,000 episodes" in format_cost(c)

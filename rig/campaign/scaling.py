@@ -54,17 +54,19 @@ def _comparable(directory: Path) -> list[dict]:
 
 def measure_scaling(workers: Sequence[int] = DEFAULT_WORKERS, seeds: Sequence[int] = DEFAULT_SEEDS,
                     objects: str = DEFAULT_OBJECTS, attempts: int = DEFAULT_ATTEMPTS,
-                    config_path: str | None = None, repeat: int = 1) -> dict[str, Any]:
+                    config_path: str | None = None, repeat: int = 1, local: bool = False) -> dict[str, Any]:
     """Episodes per second of one workload (``seeds`` x ``objects``, ``attempts`` each, written to a temporary
     directory) on a fresh local Ray cluster with each number of ``workers`` processes. Returns::
 
         {"streams", "episodes", "cores", "limit", "points": [{"workers", "wall_s", "walls_s", "episodes_per_s",
-         "speedup", "efficiency"}], "identical", "goals", "repeat"}
+         "speedup", "efficiency"[, "local_episodes_per_s", "ray_vs_local"]}], "identical", "goals", "repeat"}
 
     With ``repeat`` > 1 the worker counts are run in turn that many times (1, 2, ..., 1, 2, ...) and each point
-    keeps its best run (the least disturbed by other load on a shared machine; ``walls_s`` has them all).
-    ``speedup`` is against the first entry of ``workers`` (give 1 first); ``efficiency`` = speedup /
-    (min(workers, limit) / min(first, limit)). Needs ray; the caller must not have initialised Ray."""
+    keeps its best run (the least disturbed by other load on a shared machine; ``walls_s`` has them all). With
+    ``local`` each count is also run on the local backend (``workers`` processes) right after, for the ratio of
+    the two. ``identical``: every run (each count, each backend) wrote the same records. ``speedup`` is against
+    the first entry of ``workers`` (give 1 first); ``efficiency`` = speedup / (min(workers, limit) / min(first,
+    limit)). Needs ray; the caller must not have initialised Ray."""
     import ray
 
     from rig.campaign.ray_backend import connect_ray
@@ -72,41 +74,49 @@ def measure_scaling(workers: Sequence[int] = DEFAULT_WORKERS, seeds: Sequence[in
     counts = [int(n) for n in workers]
     if not counts or any(n < 1 for n in counts):
         raise InputError(f"workers {list(workers)}: expected worker counts of at least 1")
+    if repeat < 1:
+        raise InputError(f"repeat {repeat}: expected at least 1")
     if ray.is_initialized():
         raise InputError("measure_scaling starts its own local Ray clusters: shut the caller's Ray down first")
     cores = os.cpu_count() or 1
-    points: list[dict[str, Any]] = []
     reference = None
     identical = True
     streams = episodes = 0
-    if repeat < 1:
-        raise InputError(f"repeat {repeat}: expected at least 1")
-    walls: dict[int, list[float]] = {n: [] for n in counts}
+    backends = ("ray", "local") if local else ("ray",)
+    walls: dict[tuple[str, int], list[float]] = {(b, n): [] for b in backends for n in counts}
     with tempfile.TemporaryDirectory(prefix="rig-scaling-") as td:
-        for k, n in enumerate(counts * repeat):
-            root = Path(td) / f"run_{k}_workers_{n}"
+        for k, (n, backend) in enumerate((n, b) for n in counts * repeat for b in backends):
+            root = Path(td) / f"run_{k}_{backend}_{n}"
             specs = campaign_specs(objects, attempts, None, tuple(seeds), config_path, root)
             if len(specs) == 1:      # one seed: the layout of several all the same (one code path)
                 specs = [dataclasses.replace(specs[0], out=seed_dir(root, specs[0].seed))]
             streams = sum(len(s.objects) for s in specs)
-            connect_ray(None, n)
+            if backend == "ray":
+                connect_ray(None, n)
             try:
                 t = time.perf_counter()
-                summaries = run_campaigns(specs, workers=n, backend="ray", progress=False, root=root)
+                summaries = run_campaigns(specs, workers=n, backend=backend, progress=False, root=root)
                 wall = time.perf_counter() - t
             finally:
-                ray.shutdown()
+                if backend == "ray":
+                    ray.shutdown()
             episodes = sum(s["total"]["attempts"] for s in summaries)
             runs = [_comparable(s.out) for s in specs]
             if reference is None:
                 reference = runs
             else:
                 identical = identical and runs == reference
-            walls[n].append(wall)
+            walls[backend, n].append(wall)
             shutil.rmtree(root, ignore_errors=True)
+    points: list[dict[str, Any]] = []
     for n in dict.fromkeys(counts):
-        points.append({"workers": n, "wall_s": min(walls[n]), "walls_s": walls[n],
-                       "episodes_per_s": episodes / min(walls[n])})
+        w = walls["ray", n]
+        p = {"workers": n, "wall_s": min(w), "walls_s": w, "episodes_per_s": episodes / min(w)}
+        if local:
+            lw = walls["local", n]
+            p.update(local_wall_s=min(lw), local_walls_s=lw, local_episodes_per_s=episodes / min(lw))
+            p["ray_vs_local"] = p["episodes_per_s"] / p["local_episodes_per_s"]
+        points.append(p)
     limit = min(streams, cores)
     base = points[0]
     for p in points:
@@ -121,13 +131,16 @@ def format_scaling(r: dict[str, Any]) -> str:
     best = f"; best of {r['repeat']} runs each" if r.get("repeat", 1) > 1 else ""
     lines = [f"Ray, local cluster: {r['streams']} streams, {r['episodes']} episodes per run, {r['cores']} cores; "
              f"throughput can grow up to min(streams, cores) = {r['limit']} workers (start-up included{best})",
-             f"{'workers':>8}{'wall s':>9}{'ep/s':>8}{'x first':>9}{'efficiency':>12}  goal"]
+             f"{'workers':>8}{'wall s':>9}{'ep/s':>8}{'x first':>9}{'efficiency':>12}"
+             + (f"{'local ep/s':>12}{'Ray/local':>11}" if "ray_vs_local" in r["points"][0] else "") + "  goal"]
     for p in r["points"]:
         beyond = p["workers"] > r["limit"]
-        goal = (f"no gain past {r['limit']}" if beyond else f">= {r['goals']['efficiency']:.2f}")
+        goal = (f"no gain past {r['limit']}" if beyond else f"efficiency >= {r['goals']['efficiency']:.2f}")
+        local = (f"{p['local_episodes_per_s']:>12.2f}{p['ray_vs_local']:>11.2f}" if "ray_vs_local" in p else "")
         lines.append(f"{p['workers']:>8}{p['wall_s']:>9.1f}{p['episodes_per_s']:>8.2f}{p['speedup']:>9.2f}"
-                     f"{p['efficiency']:>12.2f}  {goal}")
-    lines.append(f"same records with every worker count: {'yes' if r['identical'] else 'NO'}")
+                     f"{p['efficiency']:>12.2f}{local}  {goal}")
+    lines.append(f"same records with every worker count{' and both backends' if 'ray_vs_local' in p else ''}: "
+                 f"{'yes' if r['identical'] else 'NO'}")
     return "\n".join(lines)
 
 
@@ -203,6 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", default=",".join(map(str, DEFAULT_SEEDS)), help="campaign seeds (default 0,1)")
     p.add_argument("--objects", default=DEFAULT_OBJECTS, help=f"objects (default {DEFAULT_OBJECTS})")
     p.add_argument("--attempts", type=int, default=DEFAULT_ATTEMPTS, help="attempts per stream (default 6)")
+    p.add_argument("--local", action="store_true", help="also run each worker count on the local backend")
     p.add_argument("--repeat", type=int, default=1, help="run the worker counts in turn this many times, keep each "
                    "one's best (default 1)")
     p.add_argument("--cost", action="store_true", help="measure the cost per episode instead (a local campaign: "
@@ -222,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
                 counts = [int(x) for x in a.workers.split(",")]
             except ValueError:
                 raise InputError(f"--workers {a.workers}: expected worker counts such as 1,2,3,4") from None
-            r = measure_scaling(counts, parse_seeds(a.seeds), a.objects, a.attempts, repeat=a.repeat)
+            r = measure_scaling(counts, parse_seeds(a.seeds), a.objects, a.attempts, repeat=a.repeat, local=a.local)
             text = format_scaling(r)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
