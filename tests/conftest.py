@@ -17,6 +17,15 @@ ROOT = Path(__file__).resolve().parents[1]
 NODE_CHECKER = ROOT / ".ci" / "mcap_check" / "check.mjs"
 
 
+def default_signals() -> None:
+    """``preexec_fn`` for a command a test stops with a signal: SIGINT, SIGTERM and SIGHUP at their default
+    disposition in the child. The rig keeps a signal ignored at start ignored (as under ``nohup``), and a shell
+    starts background jobs with SIGINT ignored, so without this the test would depend on how pytest was started."""
+    import signal
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
+
+
 def node_checker() -> list[str]:
     """The command that runs the independent Node MCAP checker.
 

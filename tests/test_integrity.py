@@ -20,7 +20,7 @@ from rig.campaign.journal import read_journal
 from rig.campaign.lock import CampaignLock
 from rig.config import config_from_dict
 from rig.errors import InputError
-from conftest import ROOT, collect
+from conftest import ROOT, collect, default_signals
 
 ARGS = ["--objects", "salt", "--attempts", "3", "--upright", "1", "--seed", "5"]
 ARGS2 = ["--objects", "salt,soap_box", "--attempts", "4", "--upright", "2", "--seed", "5"]
@@ -64,7 +64,8 @@ def copy(small, tmp_path):
 
 def spawn_run(args, out, *extra):
     return subprocess.Popen([sys.executable, str(ROOT / "collect.py"), "run", *args, "--out", str(out),
-                             "--no-progress", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--no-progress", *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_signals)
 
 
 def wait_for(cond, timeout=300, proc=None):
@@ -237,7 +238,7 @@ def test_ctrl_c_with_two_workers_stops_at_once(tmp_path):
     d = tmp_path / "int"
     p = subprocess.Popen([sys.executable, str(ROOT / "collect.py"), "run", *ARGS2, "--out", str(d), "--no-progress",
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True)
+                         start_new_session=True, preexec_fn=default_signals)
     try:
         assert wait_for(lambda: journal_lines(d) >= 1, proc=p)
         workers = children(p.pid)

@@ -12,7 +12,7 @@ from rig.campaign.check import check_campaign
 from rig.campaign.journal import read_journal
 from rig.campaign.runner import format_seeds, parse_seeds
 from rig.errors import InputError
-from conftest import ROOT, collect, collect_process
+from conftest import ROOT, collect, collect_process, default_signals
 
 TINY = ["--objects", "salt,soap_box", "--attempts", "2", "--upright", "1"]
 ONE = ["--objects", "salt", "--attempts", "2", "--upright", "1"]
@@ -215,7 +215,8 @@ def test_several_seeds_stopped_by_sigterm_resume_with_the_printed_command(two_se
     both, alone, _ = two_seeds
     d = tmp_path / "stopped"
     p = subprocess.Popen([sys.executable, str(ROOT / "collect.py"), "run", *ONE, "--seed", "3,4", "--workers", "2",
-                          "--out", str(d), "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "--out", str(d), "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=default_signals)
     try:
         t0 = time.time()
         while time.time() - t0 < 300 and p.poll() is None:
