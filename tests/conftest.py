@@ -17,6 +17,20 @@ ROOT = Path(__file__).resolve().parents[1]
 NODE_CHECKER = ROOT / ".ci" / "mcap_check" / "check.mjs"
 
 
+def children(pid: int) -> list[int]:
+    """The pids of ``pid``'s child processes (from /proc)."""
+    out = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit():
+            try:
+                fields = (p / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(p.name))
+    return out
+
+
 def default_signals() -> None:
     """``preexec_fn`` for a command a test stops with a signal: SIGINT, SIGTERM and SIGHUP at their default
     disposition in the child. The rig keeps a signal ignored at start ignored (as under ``nohup``), and a shell

@@ -14,7 +14,7 @@ import pytest
 
 from rig.campaign.journal import read_journal
 from rig.campaign.check import check_campaign
-from conftest import collect, collect_process
+from conftest import children, collect, collect_process
 
 ROOT = Path(__file__).resolve().parents[1]
 OBJECTS = "diced_tomatoes_can,salt"
@@ -192,19 +192,6 @@ def test_unwritable_out_and_bad_config(tmp_path):
     assert r.returncode == 2 and "protocol.attempts" in r.stderr and not d.exists()
 
 
-def _children(pid):
-    out = []
-    for p in Path("/proc").iterdir():
-        if p.name.isdigit():
-            try:
-                fields = (p / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                out.append(int(p.name))
-    return out
-
-
 def test_a_killed_worker_fails_the_run_and_resume_completes_it(reference, tmp_path):
     d = tmp_path / "workerkill"
     p = subprocess.Popen([sys.executable, str(ROOT / "collect.py"), "run", *ARGS, "--workers", "2", "--out", str(d),
@@ -214,7 +201,7 @@ def test_a_killed_worker_fails_the_run_and_resume_completes_it(reference, tmp_pa
     while time.time() - t0 < 300 and p.poll() is None:
         j = d / "episodes.jsonl"
         if j.exists() and len(j.read_text().splitlines()) >= 2:
-            workers = [c for c in _children(p.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+            workers = [c for c in children(p.pid) if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
             if workers:
                 os.kill(workers[0], signal.SIGKILL)
                 killed = True

@@ -20,7 +20,7 @@ from rig.campaign.journal import read_journal
 from rig.campaign.lock import CampaignLock
 from rig.config import config_from_dict
 from rig.errors import InputError
-from conftest import ROOT, collect, default_signals
+from conftest import ROOT, children, collect, default_signals
 
 ARGS = ["--objects", "salt", "--attempts", "3", "--upright", "1", "--seed", "5"]
 ARGS2 = ["--objects", "salt,soap_box", "--attempts", "4", "--upright", "2", "--seed", "5"]
@@ -82,19 +82,6 @@ def wait_for(cond, timeout=300, proc=None):
 def journal_lines(d):
     j = Path(d) / "episodes.jsonl"
     return len(j.read_text().splitlines()) if j.exists() else 0
-
-
-def children(pid):
-    out = []
-    for p in Path("/proc").iterdir():
-        if p.name.isdigit():
-            try:
-                fields = (p / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                out.append(int(p.name))
-    return out
 
 
 def alive(pid):

@@ -58,7 +58,7 @@ from rig.campaign.lock import LOCK, CampaignLock
 from rig.campaign.progress import Progress
 from rig.config import Config, load_config
 from rig.errors import InputError
-from rig.io.atomic import atomic_write
+from rig.io.atomic import atomic_write, make_dirs
 from rig.signals import Interrupted, stop_on_signals
 
 __all__ = ["CONFIG", "JOURNAL", "SUMMARY", "CampaignInterrupted", "CampaignSpec", "ObjectJob", "campaign_specs",
@@ -376,16 +376,7 @@ def _check_fresh_out(out: Path) -> None:
 
 def _make_dirs(out: Path) -> list[Path]:
     """Create ``out`` and its missing parents; the folders created, deepest first."""
-    made = []
-    p = out
-    while not (p.exists() or p.is_symlink()):
-        made.append(p)
-        p = p.parent
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"--out {out}: cannot create: {e.strerror}") from None
-    return made
+    return make_dirs(out, "--out")
 
 
 def _undo_dirs(made: list[Path]) -> None:

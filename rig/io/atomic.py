@@ -18,6 +18,8 @@ import shutil
 from pathlib import Path
 from typing import Iterator
 
+from rig.errors import InputError
+
 
 def _fsync_dir(directory: Path) -> None:
     try:
@@ -110,3 +112,17 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     _fsync_dir(final.parent)
+
+
+def make_dirs(path: Path, flag: str) -> list[Path]:
+    """Create ``path`` and its missing parents; returns the folders created, deepest first (for taking them back).
+    A folder that cannot be made is bad input naming ``flag`` (the command-line option that gave ``path``)."""
+    made, p = [], path
+    while not (p.exists() or p.is_symlink()):
+        made.append(p)
+        p = p.parent
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"{flag} {path}: cannot create: {e.strerror}") from None
+    return made

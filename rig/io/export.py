@@ -47,7 +47,7 @@ import numpy as np
 from rig.campaign.journal import mcap_path
 from rig.errors import InputError
 from rig.frames import OPTICAL_R_CAMERA_LINK
-from rig.io.atomic import atomic_dir
+from rig.io.atomic import atomic_dir, make_dirs
 
 #: The dataset's folders under ``grasp_ds/`` and the extension of each one's files (facts §2).
 FOLDERS = {"json_files": "", "rgb_images": ".png", "depth_images": ".png", "point_clouds": ".pcd",
@@ -93,15 +93,7 @@ def _prepare_to(to: Path) -> list[Path]:
         probe = probe.parent
     if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
         raise InputError(f"--to {to}: cannot be created ({probe} is not a writable directory)")
-    made, p = [], to
-    while not (p.exists() or p.is_symlink()):
-        made.append(p)
-        p = p.parent
-    try:
-        to.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"--to {to}: cannot create: {e.strerror}") from None
-    return made
+    return make_dirs(to, "--to")
 
 
 def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool = False) -> int:

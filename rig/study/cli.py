@@ -31,19 +31,14 @@ def _require_torch() -> None:
 
 def run_study_command(a) -> list[Path]:
     """Validate the arguments of ``collect.py study``, run the study, write the report; returns its files."""
-    if a.dir is not None and (a.train is not None or a.test is not None):
-        raise InputError("give either DIR (cross-validation) or --train DIR --test DIR, not both")
-    if a.dir is None and a.train is None and a.test is None:
-        raise InputError("no data: give DIR (cross-validation) or --train DIR --test DIR")
-    if a.dir is None and (a.train is None or a.test is None):
-        raise InputError("--train and --test go together")
+    from rig.study.data import check_sources, count_attempts
+    check_sources(a.dir, a.train, a.test)
     reps = _names(a.representations, REPRESENTATIONS, "--representations")
     labels = _names(a.labels, LABELS, "--labels")
     _require_torch()
     from rig.study.report import write_study_report
     from rig.study.train import StudySpec, run_study
 
-    from rig.study.data import count_attempts
     for d in (a.dir, a.train, a.test):
         if d is not None:
             n = count_attempts(d)

@@ -483,6 +483,16 @@ def load_samples(directory: str | Path, n_points: int = 1024, seed: int = 0, cac
     return s
 
 
+def check_sources(source: Any, train: Any, test: Any) -> None:
+    """Refuse (InputError) a study given both DIR and --train/--test, neither, or only one of --train/--test."""
+    if source is not None and (train is not None or test is not None):
+        raise InputError("give either DIR (cross-validation) or --train DIR --test DIR, not both")
+    if source is None and train is None and test is None:
+        raise InputError("no data: give DIR (cross-validation) or --train DIR --test DIR")
+    if source is None and (train is None or test is None):
+        raise InputError("--train and --test go together")
+
+
 def count_attempts(directory: str | Path) -> int:
     """The number of attempts a source offers before loading (valid journal records, or JSON documents)."""
     kind, root = detect_source(directory)

@@ -31,7 +31,7 @@ import torch
 
 from rig.errors import InputError
 from rig.study import LABELS, REPRESENTATIONS
-from rig.study.data import Samples, load_samples
+from rig.study.data import Samples, check_sources, load_samples
 from rig.study.pointnet2 import WIDTHS, NetSpec, PointNet2SSG, count_parameters, precompute_groups
 from rig.study.representations import build_inputs, input_channels
 
@@ -289,12 +289,7 @@ class StudySpec:
         return "cv" if self.source is not None else "train_test"
 
     def validate(self) -> "StudySpec":
-        if self.source is not None and (self.train is not None or self.test is not None):
-            raise InputError("give either DIR (cross-validation) or --train DIR --test DIR, not both")
-        if self.source is None and self.train is None and self.test is None:
-            raise InputError("no data: give DIR (cross-validation) or --train DIR --test DIR")
-        if self.source is None and (self.train is None or self.test is None):
-            raise InputError("--train and --test go together")
+        check_sources(self.source, self.train, self.test)
         if self.epochs < 1:
             raise InputError(f"--epochs {self.epochs}: at least 1")
         if self.mode == "cv" and self.folds < 2:
