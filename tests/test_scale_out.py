@@ -54,6 +54,16 @@ def test_bad_seed_lists(text, needle):
     assert needle in str(e.value)
 
 
+@pytest.mark.parametrize("args, needle", [(["--workers", "0"], "--workers 0"), (["--workers", "1,x"], "--workers 1,x"),
+                                          (["--seeds", "2,2"], "--seeds 2,2"), (["--repeat", "0"], "--repeat 0"),
+                                          (["--cost", "--cost-attempts", "0"], "--cost-attempts 0")])
+def test_bad_scaling_input_is_one_line_naming_the_option(capsys, args, needle):
+    from rig.campaign.scaling import main
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and needle in err[0]
+
+
 @pytest.mark.parametrize("args, needle", [(["--seed", "3,3"], "twice"), (["--seed", "4-2"], "backwards"),
                                           (["--ray-pip"], "--ray-pip"), (["--seed", "1,2", "--out", ""], "--out ''")])
 def test_bad_run_input_exits_2_and_writes_nothing(tmp_path, args, needle):

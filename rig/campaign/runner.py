@@ -121,9 +121,10 @@ class CampaignSpec:
         return tomli_w.dumps(d)
 
 
-def parse_seeds(text: str) -> tuple[int, ...]:
-    """``--seed``: one seed, or several as a comma-separated list whose items may be inclusive ranges ``A-B``
-    (``0,1,2``, ``0-9``, ``3,10-12``); each 0..2^63-1, none twice, at most :data:`MAX_SEEDS`."""
+def parse_seeds(text: str, flag: str = "--seed") -> tuple[int, ...]:
+    """``--seed`` (or the option ``flag``, which errors name): one seed, or several as a comma-separated list whose
+    items may be inclusive ranges ``A-B`` (``0,1,2``, ``0-9``, ``3,10-12``); each 0..2^63-1, none twice, at most
+    :data:`MAX_SEEDS`."""
     seeds: list[int] = []
     items = str(text).split(",")
     for item in items:
@@ -133,18 +134,18 @@ def parse_seeds(text: str) -> tuple[int, ...]:
             a = int(lo.strip(), 10)
             b = int(hi.strip(), 10) if dash else a
         except ValueError:
-            raise InputError(f"--seed {text}: {item!r} is not a seed (an integer, or a range A-B)") from None
+            raise InputError(f"{flag} {text}: {item!r} is not a seed (an integer, or a range A-B)") from None
         for v in (a, b):
             if not 0 <= v <= MAX_SEED:
-                raise InputError(f"--seed {text}: {v} is outside 0..2^63-1")
+                raise InputError(f"{flag} {text}: {v} is outside 0..2^63-1")
         if b < a:
-            raise InputError(f"--seed {text}: the range {item} runs backwards")
+            raise InputError(f"{flag} {text}: the range {item} runs backwards")
         if len(seeds) + (b - a + 1) > MAX_SEEDS:
-            raise InputError(f"--seed {text}: more than {MAX_SEEDS} seeds")
+            raise InputError(f"{flag} {text}: more than {MAX_SEEDS} seeds")
         seeds.extend(range(a, b + 1))
     if len(set(seeds)) != len(seeds):
         twice = next(v for v in seeds if seeds.count(v) > 1)
-        raise InputError(f"--seed {text}: seed {twice} is given twice")
+        raise InputError(f"{flag} {text}: seed {twice} is given twice")
     return tuple(seeds)
 
 

@@ -228,15 +228,22 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     try:
         from rig.campaign.runner import parse_seeds
+        for flag, value in (("--attempts", a.attempts), ("--repeat", a.repeat), ("--cost-attempts", a.cost_attempts),
+                            ("--cost-workers", a.cost_workers)):
+            if value < 1:
+                raise InputError(f"{flag} {value}: expected at least 1")
         if a.cost:
             r = measure_episode_cost(a.cost_objects, a.cost_attempts, a.cost_workers)
             text = format_cost(r)
         else:
             try:
                 counts = [int(x) for x in a.workers.split(",")]
+                if any(n < 1 for n in counts):
+                    raise ValueError
             except ValueError:
                 raise InputError(f"--workers {a.workers}: expected worker counts such as 1,2,3,4") from None
-            r = measure_scaling(counts, parse_seeds(a.seeds), a.objects, a.attempts, repeat=a.repeat, local=a.local)
+            r = measure_scaling(counts, parse_seeds(a.seeds, "--seeds"), a.objects, a.attempts, repeat=a.repeat,
+                                local=a.local)
             text = format_scaling(r)
     except InputError as e:
         print(f"error: {e}", file=sys.stderr)
