@@ -130,11 +130,17 @@ def run_bench(episodes: int = 8, object_name: str | None = None, campaign: bool 
         out["full"] = _bench_full()
         out["campaign_1500_s"] = out["full"]["wall_s"]
     if ray_workers:
-        from rig.campaign.scaling import ray_throughput
-        out["ray"] = ray_throughput(max_workers=int(ray_workers))
+        out["ray"] = bench_ray(int(ray_workers))
     out["goals"] = {k: {"value": out.get(k), "goal": f"{d} {g:g}", "met": meets(k, out.get(k))}
                     for k, (d, g) in GOALS.items() if out.get(k) is not None}
     return out
+
+
+def bench_ray(max_workers: int, **workload) -> dict[str, Any]:
+    """Throughput on a fresh local Ray cluster of 1..``max_workers`` worker processes
+    (:func:`rig.campaign.scaling.measure_scaling` with its default workload unless ``workload`` says otherwise)."""
+    from rig.campaign.scaling import measure_scaling
+    return measure_scaling(workers=tuple(range(1, max_workers + 1)), **workload)
 
 
 def _bench_objects(cfg) -> dict[str, Any]:
@@ -213,8 +219,8 @@ def format_table(r: dict[str, Any]) -> str:
         lines += ["", f"full campaign: {f['episodes']} episodes in {f['wall_s']:.0f} s on 2 workers "
                       f"({f['episodes_per_s']:.2f} ep/s, {f['bytes_per_episode'] / 1e6:.2f} MB per episode)"]
     if "ray" in r:
-        lines += ["", "Ray (local cluster): " + ", ".join(f"{k} {v:.2f} ep/s" if isinstance(v, (int, float))
-                                                         else f"{k} {v}" for k, v in r["ray"].items())]
+        from rig.campaign.scaling import format_scaling
+        lines += ["", format_scaling(r["ray"])]
     lines += ["", "goals:"]
     for k, g in r["goals"].items():
         mark = {True: "met", False: "NOT met", None: "-"}[g["met"]]

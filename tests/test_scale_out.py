@@ -201,6 +201,13 @@ def test_several_seeds_on_the_cluster_equal_each_seed_alone_locally(cluster, two
         assert check_campaign(d / f"seed_{s}") == []
 
 
+def test_bench_ray_measures_each_worker_count_up_to_n():
+    pytest.importorskip("ray")
+    from rig.bench import bench_ray
+    r = bench_ray(2, seeds=(0,), objects="salt", attempts=1)
+    assert [p["workers"] for p in r["points"]] == [1, 2] and r["identical"]
+
+
 def test_scaling_and_cost_figures_have_their_shape():
     pytest.importorskip("ray")
     from rig.campaign.scaling import format_cost, format_scaling, measure_episode_cost, measure_scaling, run_cost

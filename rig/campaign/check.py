@@ -21,8 +21,8 @@ episode (or the journal line) and the rule. The rules (facts §1, CONTRACT):
   ``/episode/result`` and in the ``episode`` metadata) equal to its journal line less ``wall_time_s``; no
   episode file without its journal line. ``--quick`` checks the files' summary and metadata only.
 
-:func:`stream_problems` (the rules of one object's records) and :func:`file_problem` (one episode file against its
-line) are shared with ``run --resume``, which keeps only what passes them.
+:func:`record_problems` (the rules of one record after its object's earlier ones) and :func:`file_problem` (one
+episode file against its line) are shared with ``run --resume``, which keeps only what passes them.
 """
 
 from __future__ import annotations
@@ -35,12 +35,13 @@ from rig.campaign import protocol
 from rig.campaign.journal import JOURNAL, mcap_path, read_campaign_config, read_journal_lines
 from rig.campaign.lock import refuse_if_running
 from rig.config import Config
-from rig.episode.record import CONTRACT_KEYS
 from rig.errors import InputError
 from rig.grasping.selection import choose_pool
 from rig.io.topics import METADATA_NAME
 
-REQUIRED_KEYS = CONTRACT_KEYS
+#: The words of the violation of an attempt still invalid after the last retry: the campaign is whole, it only
+#: did not reach a labelled try (resume keeps such a record).
+EXHAUSTED = "no labelled try"
 
 
 def comparable(record: dict) -> dict:
@@ -170,13 +171,13 @@ def record_problems(r: dict, position: int, history: list[dict], name: str, obje
             out.append(f"{eid}: invalid ({invalid}) after {retry} retries, but protocol.max_retries = "
                        f"{p.max_retries} allows another try")
         else:
-            out.append(f"{eid}: no labelled try: still invalid after {retry} retries, the maximum ({invalid})")
+            out.append(f"{eid}: {EXHAUSTED}: still invalid after {retry} retries, the maximum ({invalid})")
     return out
 
 
 #: The words of the two retry-outcome violations (an attempt left invalid): the data is whole, the campaign did
 #: not reach a labelled try (``report`` reports such attempts; ``export`` needs every attempt labelled).
-_OUTCOME_WORDS = ("allows another try", "no labelled try")
+_OUTCOME_WORDS = ("allows another try", EXHAUSTED)
 
 
 def is_outcome(violation: str) -> bool:
@@ -245,17 +246,6 @@ class Campaign:
                                        self.seed, self.schedule)
                 history.append(r)
         return out
-
-
-def stream_problems(records: list[dict], name: str, object_id: int, cfg: Config, campaign_seed: int
-                    ) -> list[tuple[int, str]]:
-    """The rules broken by one object's records taken in order as its attempts 0, 1, ...: (index, problem)."""
-    schedule = protocol.placement_schedule(cfg.protocol.attempts, cfg.protocol.upright)
-    out = []
-    for i, r in enumerate(records):
-        for msg in record_problems(r, i, records[:i], name, object_id, cfg, campaign_seed, schedule):
-            out.append((i, msg))
-    return out
 
 
 def orphan_files(directory: Path, records: list[dict]) -> list[Path]:

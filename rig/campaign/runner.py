@@ -62,7 +62,7 @@ from rig.io.atomic import atomic_write, make_dirs
 from rig.signals import Interrupted, stop_on_signals
 
 __all__ = ["CONFIG", "JOURNAL", "SUMMARY", "CampaignInterrupted", "CampaignSpec", "ObjectJob", "campaign_specs",
-           "format_seeds", "mcap_path", "parse_seeds", "prepare", "read_campaign_config", "read_journal",
+           "format_seeds", "mcap_path", "parse_seeds", "read_campaign_config", "read_journal",
            "run_campaign", "run_campaigns", "run_object_job", "seed_dir", "summarize"]
 
 #: The largest campaign seed: TOML integers are signed 64-bit, and the seed is stored in config.toml.
@@ -269,14 +269,16 @@ def _attempts(job, cfg, runner, schedule, history, mcap_dir):
     for attempt in range(job.start_attempt, job.attempts):
         ctx = run_attempt(runner, cfg, job.campaign_seed, job.object_id, attempt, schedule[attempt],
                           protocol.success_ratio(history))
-        with tempfile.TemporaryDirectory() as td:
-            if mcap_dir is not None:
-                path = mcap_path(mcap_dir, job.object_name, attempt)
-                path.parent.mkdir(parents=True, exist_ok=True)
-            else:
-                path = Path(td) / "episode.mcap"
+        if mcap_dir is not None:          # a local worker: straight into the campaign directory
+            path = mcap_path(mcap_dir, job.object_name, attempt)
+            path.parent.mkdir(parents=True, exist_ok=True)
             write_episode_file(path, ctx)
-            data = None if mcap_dir is not None else path.read_bytes()
+            data = None
+        else:                             # a Ray task: the bytes go back to the driver, which writes them
+            with tempfile.TemporaryDirectory() as td:
+                path = Path(td) / "episode.mcap"
+                write_episode_file(path, ctx)
+                data = path.read_bytes()
         record = jsonable(ctx.record.to_json())
         history.append(record)
         yield record, data
@@ -375,11 +377,6 @@ def _check_fresh_out(out: Path) -> None:
         raise InputError(f"--out {out}: not writable ({probe})")
 
 
-def _make_dirs(out: Path) -> list[Path]:
-    """Create ``out`` and its missing parents; the folders created, deepest first."""
-    return make_dirs(out, "--out")
-
-
 def _undo_dirs(made: list[Path]) -> None:
     """Remove the folders a refused fresh run created (called while it holds the lock)."""
     for p in made:
@@ -408,7 +405,7 @@ def remove_stale_temporaries(out: Path) -> list[Path]:
 def verified_records(spec: CampaignSpec) -> list[dict]:
     """The journal's records that resume keeps: per object, in order, while they obey the rules and their episode
     file is whole and holds them (see the module docstring). Every record dropped is reported on stderr."""
-    from rig.campaign.check import comparable, file_problem, record_problems
+    from rig.campaign.check import EXHAUSTED, comparable, file_problem, record_problems
     out = spec.out
     cfg = spec.config
     schedule = protocol.placement_schedule(cfg.protocol.attempts, cfg.protocol.upright)
@@ -436,7 +433,7 @@ def verified_records(spec: CampaignSpec) -> list[dict]:
                 notes.append(f"{r['episode_id']}: beyond the campaign's {cfg.protocol.attempts} attempts: dropped")
                 continue
             probs = [v for v in record_problems(r, len(stream), stream, name, oid, cfg, spec.seed, schedule)
-                     if "no labelled try" not in v]
+                     if EXHAUSTED not in v]
             if not probs:
                 path = mcap_path(out, name, a)
                 if (path.exists() or path.is_symlink()) and not path.is_file():
@@ -478,7 +475,7 @@ class OpenCampaign:
         self.lock.release()
 
 
-def open_campaign(spec: CampaignSpec, resume: bool, preflighted: bool = False) -> OpenCampaign:
+def open_campaign(spec: CampaignSpec, resume: bool) -> OpenCampaign:
     """Lock the campaign directory, write (fresh) or verify (resume) what it holds, and list the remaining work.
     Refusals (InputError) leave the directory as it was."""
     out = spec.out
@@ -504,9 +501,8 @@ def open_campaign(spec: CampaignSpec, resume: bool, preflighted: bool = False) -
             raise
     else:
         _check_fresh_out(out)
-        # a run of several seeds checked the configuration once (open_campaigns); the poses come from the cache
-        poses = None if preflighted else preflight(spec.config, spec.config_source)
-        made = _make_dirs(out)
+        poses = preflight(spec.config, spec.config_source)     # cached per camera: cheap for every seed after the first
+        made = make_dirs(out, "--out")
         # refused here, the directory belongs to the run that holds the lock: leave it alone
         lock = CampaignLock.acquire(out, "--out")
         try:
@@ -555,7 +551,7 @@ def open_campaigns(specs: list[CampaignSpec], resume: bool, root: Path | None = 
     else:
         _check_fresh_out(root)
         preflight(specs[0].config, specs[0].config_source)
-        made = _make_dirs(root)
+        made = make_dirs(root, "--out")
     try:
         root_lock = CampaignLock.acquire(root, "--out")
     except BaseException:
@@ -565,17 +561,13 @@ def open_campaigns(specs: list[CampaignSpec], resume: bool, root: Path | None = 
     try:
         if not resume:
             _check_fresh_out(root)         # again, under the lock
-        checked = not resume
         for spec in specs:
             if resume and ((spec.out / CONFIG).exists() or (spec.out / CONFIG).is_symlink()):
                 opened.append(open_campaign(spec, resume=True))
                 continue
-            if not checked:
-                preflight(spec.config, spec.config_source)
-                checked = True
             if resume:
                 warn(f"resume: {spec.out} holds no campaign yet: seed {spec.seed} starts")
-            opened.append(open_campaign(spec, resume=False, preflighted=True))
+            opened.append(open_campaign(spec, resume=False))
     except BaseException:
         for o in reversed(opened):
             o.undo()
@@ -583,14 +575,6 @@ def open_campaigns(specs: list[CampaignSpec], resume: bool, root: Path | None = 
         root_lock.release()
         raise
     return root_lock, opened
-
-
-def prepare(spec: CampaignSpec, resume: bool) -> tuple[list[dict], list[ObjectJob]]:
-    """Validate the output directory, write/compare config.toml, and list the remaining work (the lock is
-    released at once: :func:`run_campaign` holds it for the run)."""
-    o = open_campaign(spec, resume)
-    o.lock.release()
-    return o.kept, o.jobs
 
 
 def run_campaign(spec: CampaignSpec, workers: int = 1, backend: str = "local", ray_address: str | None = None,

@@ -48,8 +48,9 @@ DEFAULT_ATTEMPTS = 6
 
 
 def _comparable(directory: Path) -> list[dict]:
+    from rig.campaign.check import comparable
     from rig.campaign.journal import read_journal
-    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in read_journal(directory)]
+    return [comparable(r) for r in read_journal(directory)]
 
 
 def measure_scaling(workers: Sequence[int] = DEFAULT_WORKERS, seeds: Sequence[int] = DEFAULT_SEEDS,
