@@ -16,7 +16,7 @@ import sys
 import traceback
 from pathlib import Path
 
-from rig.errors import InputError
+from rig.errors import MAX_SEED, InputError, say
 
 
 def _nonneg_int(text: str) -> int:
@@ -36,8 +36,6 @@ def _pos_int(text: str) -> int:
     return v
 
 
-#: The largest seed: TOML integers are signed 64-bit, and a campaign's seed is stored in its config.toml.
-MAX_SEED = 2**63 - 1
 
 
 def _seed(text: str) -> int:
@@ -371,13 +369,6 @@ _ENVIRONMENT_ERRNOS = {errno.ENOSPC: "no space left on device", errno.EDQUOT: "d
                        errno.EPERM: "operation not permitted", errno.EIO: "input/output error"}
 
 
-def _say(text: str) -> None:
-    try:
-        print(text, file=sys.stderr, flush=True)
-    except (OSError, ValueError):
-        pass          # no stderr left (the terminal closed: SIGHUP)
-
-
 def _hint(e: BaseException) -> str:
     cmd = getattr(e, "resume_hint", None)
     return f"; every finished episode is kept, resume with: {cmd}" if cmd else ""
@@ -390,12 +381,12 @@ def main(argv: list[str] | None = None) -> int:
         with stop_on_signals():
             return COMMANDS[args.command](args)
     except InputError as e:
-        _say(f"error: {e}")
+        say(f"error: {e}")
         return 2
     except KeyboardInterrupt as e:  # Ctrl-C, and SIGTERM / SIGHUP during a run (the same path): exit 1
         from rig import signals
         name = getattr(e, "signal_name", None) or signals.last_signal
-        _say(f"error: interrupted{f' by {name}' if name else ''}{_hint(e)}")
+        say(f"error: interrupted{f' by {name}' if name else ''}{_hint(e)}")
         return 1
     except BrokenPipeError:
         return 1
@@ -404,11 +395,11 @@ def main(argv: list[str] | None = None) -> int:
             traceback.print_exc()
         where = f": {e.filename}" if e.filename else ""
         what = _ENVIRONMENT_ERRNOS.get(e.errno) or (e.strerror or f"{type(e).__name__}: {e}")
-        _say(f"error: {what}{where}{_hint(e)}")
+        say(f"error: {what}{where}{_hint(e)}")
         return 1
     except Exception as e:  # anything else: exit 1, with the traceback for a bug report
         traceback.print_exc()
-        _say(f"error: {type(e).__name__}: {e}{_hint(e)}")
+        say(f"error: {type(e).__name__}: {e}{_hint(e)}")
         return 1
 
 

@@ -43,9 +43,7 @@ import json
 import multiprocessing as mp
 import os
 import queue
-import re
 import signal
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,16 +55,15 @@ from rig.campaign.journal import (CONFIG, JOURNAL, SUMMARY, JournalAppender, can
 from rig.campaign.lock import LOCK, CampaignLock
 from rig.campaign.progress import Progress
 from rig.config import Config, load_config
-from rig.errors import InputError
-from rig.io.atomic import atomic_write, make_dirs
+from rig.errors import MAX_SEED, InputError
+from rig.errors import say as warn
+from rig.io.atomic import atomic_write, is_temporary, make_dirs
 from rig.signals import Interrupted, stop_on_signals
 
 __all__ = ["CONFIG", "JOURNAL", "SUMMARY", "CampaignInterrupted", "CampaignSpec", "ObjectJob", "campaign_specs",
            "format_seeds", "mcap_path", "parse_seeds", "read_campaign_config", "read_journal",
            "run_campaign", "run_campaigns", "run_object_job", "seed_dir", "summarize"]
 
-#: The largest campaign seed: TOML integers are signed 64-bit, and the seed is stored in config.toml.
-MAX_SEED = 2**63 - 1
 #: The most campaigns one run takes (``--seed 0-9999``: 15 million episodes of the default protocol).
 MAX_SEEDS = 10_000
 
@@ -191,13 +188,6 @@ def campaign_specs(objects: str, attempts: int | None, upright: int | None, seed
 
 #: A stop signal ended the run (:mod:`rig.signals`: SIGINT, SIGTERM and SIGHUP all take the path of Ctrl-C).
 CampaignInterrupted = Interrupted
-
-
-def warn(text: str) -> None:
-    try:
-        print(text, file=sys.stderr, flush=True)
-    except (OSError, ValueError):
-        pass           # stderr gone (a closed terminal after SIGHUP)
 
 
 # ----------------------------------------------------------------------------------------------- the work
@@ -385,9 +375,6 @@ def _undo_dirs(made: list[Path]) -> None:
             p.rmdir()
 
 
-_TEMPORARY = re.compile(r"^\..+\.[0-9a-f]{12}\.tmp$")
-
-
 def remove_stale_temporaries(out: Path) -> list[Path]:
     """Temporary files (:mod:`rig.io.atomic`'s ``.<name>.<random>.tmp``) left in the campaign directory by a
     writer that was killed; called under the lock, so none belongs to a live writer."""
@@ -395,7 +382,7 @@ def remove_stale_temporaries(out: Path) -> list[Path]:
     dirs = [out] + ([d for d in (out / "episodes").iterdir() if d.is_dir()] if (out / "episodes").is_dir() else [])
     for d in dirs:
         for f in d.iterdir():
-            if _TEMPORARY.match(f.name) and f.is_file():
+            if is_temporary(f.name) and f.is_file():
                 with contextlib.suppress(OSError):
                     f.unlink()
                     gone.append(f)

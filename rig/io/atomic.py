@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import secrets
 import shutil
 from pathlib import Path
@@ -32,6 +33,14 @@ def _fsync_dir(directory: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+_TEMPORARY = re.compile(r"^\..+\.[0-9a-f]{12}\.tmp$")
+
+
+def is_temporary(name: str) -> bool:
+    """Whether a file name is one of :func:`_fresh`'s temporary names (``.<name>.<12 hex digits>.tmp``)."""
+    return _TEMPORARY.match(name) is not None
 
 
 def _fresh(final: Path, make) -> Path:

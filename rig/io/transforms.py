@@ -26,14 +26,14 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from rig.frames import quat_mul_wxyz, quat_rotate_wxyz
+from rig.frames import CAM_R_OPTICAL, mat_to_quat_wxyz_mujoco, quat_mul_wxyz, quat_rotate_wxyz
 from rig.io import wire
 from rig.io.scene_geometry import frame_names
 from rig.io.topics import OPTICAL_FRAME
 
 #: The optical frame in a MuJoCo camera's frame as a quaternion w x y z: a half turn about x
 #: (:data:`rig.frames.CAM_R_OPTICAL`).
-CAM_Q_OPTICAL = np.array([0.0, 1.0, 0.0, 0.0])
+CAM_Q_OPTICAL = mat_to_quat_wxyz_mujoco(CAM_R_OPTICAL)
 
 
 def _unit_wxyz(q) -> np.ndarray:

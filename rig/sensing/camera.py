@@ -266,16 +266,27 @@ def depth_rms_m(z_m: np.ndarray | float, cfg: CameraConfig) -> np.ndarray | floa
     return np.square(z_m) * cfg.subpixel_px / (cfg.depth_fx_px * cfg.baseline_m)
 
 
-def _edge_mask(depth_m: np.ndarray, jump_m: float) -> np.ndarray:
-    """Pixels whose 3x3 neighbourhood spans more than ``jump_m`` of depth (no-return pixels count as far)."""
+_FAR_M = np.float32(1e4)        # a no-return pixel in the neighbourhood filters: farther than anything
+
+
+def _no_return_far(depth_m: np.ndarray) -> np.ndarray:
+    return np.where(depth_m > 0, depth_m, _FAR_M).astype(np.float32)
+
+
+def _eroded(far: np.ndarray) -> np.ndarray:
+    """The smallest depth of each pixel's 3x3 neighbourhood of :func:`_no_return_far`'s image."""
+    import cv2
+    return cv2.erode(far, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+
+
+def _edge_mask(depth_m: np.ndarray, jump_m: float, lo: np.ndarray | None = None) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood spans more than ``jump_m`` of depth (no-return pixels count as far).
+    ``lo``: :func:`_eroded` of the image, when the caller has it."""
     import cv2
 
-    far = np.float32(1e4)
-    d = np.where(depth_m > 0, depth_m, far).astype(np.float32)
-    kernel = np.ones((3, 3), np.uint8)
-    hi = cv2.dilate(d, kernel, borderType=cv2.BORDER_REPLICATE)
-    lo = cv2.erode(d, kernel, borderType=cv2.BORDER_REPLICATE)
-    return (hi - lo) > jump_m
+    d = _no_return_far(depth_m)
+    hi = cv2.dilate(d, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    return (hi - (_eroded(d) if lo is None else lo)) > jump_m
 
 
 @dataclass(frozen=True)
@@ -319,13 +330,14 @@ def apply_depth_noise(depth_m: np.ndarray, cfg: CameraConfig, rng: np.random.Gen
     fb = np.float32(cfg.depth_fx_px * cfg.baseline_m)
     if cfg.noise:
         if cfg.edge_invalid_m > 0 and (cfg.edge_dropout > 0 or st.edge_flying > 0):
-            edges = np.flatnonzero(_edge_mask(out, cfg.edge_invalid_m))
+            lo_all = _eroded(_no_return_far(out))          # shared by the edge test and the flying pixels
+            edges = np.flatnonzero(_edge_mask(out, cfg.edge_invalid_m, lo_all))
             dropped = rng.random(edges.size) < cfg.edge_dropout
             if st.edge_flying > 0:
                 kept = edges[~dropped]
                 fly = kept[rng.random(kept.size) < st.edge_flying]
                 if fly.size:
-                    lo, hi = _neighbourhood_range(out)
+                    lo, hi = _neighbourhood_range(out, lo_all)
                     u = rng.random(fly.size, dtype=np.float32)
                     flat[fly] = lo.reshape(-1)[fly] + u * (hi.reshape(-1)[fly] - lo.reshape(-1)[fly])
             flat[edges[dropped]] = 0.0
@@ -358,15 +370,14 @@ def correlated_field(shape: tuple[int, int], sigma_px: float, rng: np.random.Gen
     return smooth / np.float32(np.sum(kernel ** 2))
 
 
-def _neighbourhood_range(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The smallest and largest valid (> 0) depth of each pixel's 3x3 neighbourhood."""
+def _neighbourhood_range(depth: np.ndarray, lo: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The smallest and largest valid (> 0) depth of each pixel's 3x3 neighbourhood. ``lo``: :func:`_eroded`
+    of the image, when the caller has it."""
     import cv2
 
-    kernel = np.ones((3, 3), np.uint8)
-    big = np.float32(1e4)
-    lo = cv2.erode(np.where(depth > 0, depth, big).astype(np.float32), kernel, borderType=cv2.BORDER_REPLICATE)
-    hi = cv2.dilate(depth.astype(np.float32), kernel, borderType=cv2.BORDER_REPLICATE)
-    lo = np.where(lo >= big, hi, lo)
+    lo = _eroded(_no_return_far(depth)) if lo is None else lo
+    hi = cv2.dilate(depth.astype(np.float32), np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    lo = np.where(lo >= _FAR_M, hi, lo)
     return lo, hi
 
 

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from rig.errors import InputError
+from rig.io.atomic import make_dirs
 from rig.study import LABELS, REPRESENTATIONS
 from rig.study.data import Samples, check_sources, load_samples
 from rig.study.pointnet2 import WIDTHS, NetSpec, PointNet2SSG, count_parameters, precompute_groups
@@ -415,10 +416,7 @@ def _run_seed(seed: int, rep: str, label: str, fold: int) -> int:
 def _prepare_out(out: Path) -> None:
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: exists and is not a directory")
-    try:
-        (out / "cache").mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"--out {out}: cannot create ({e.strerror})") from None
+    make_dirs(out / "cache", "--out")
     if not os.access(out, os.W_OK):
         raise InputError(f"--out {out}: not writable")
 

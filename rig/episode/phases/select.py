@@ -36,12 +36,12 @@ def run(ctx: EpisodeContext) -> SelectResult:
         if plan is None:
             raise EpisodeInvalid(f"given grasp infeasible: {planner.last_failure}")
         return SelectResult(world_T_grasp=w_T_g, plan=plan, selection=None, message="given grasp")
-    plans: dict[int, GraspPlan] = {}
+    last: list = [None, None]      # the last grasp found feasible and its plan (select_grasp returns that grasp)
 
     def feasible(T: np.ndarray) -> bool:
         pl = planner.plan(T, q_scan)
         if pl is not None:
-            plans[id(T)] = pl
+            last[:] = [T, pl]
         return pl is not None
 
     p = ctx.config.protocol
@@ -52,7 +52,7 @@ def run(ctx: EpisodeContext) -> SelectResult:
     w_T_g = sel.world_T_grasp
     rec.pool, rec.candidate_rank, rec.candidate_score = sel.pool, int(sel.rank), float(sel.score)
     rec.replacements, rec.grasp_pose = int(sel.replacements), pose_dict(w_T_g)
-    plan = plans.get(id(w_T_g)) or planner.plan(w_T_g, q_scan)
+    plan = last[1] if last[0] is w_T_g else planner.plan(w_T_g, q_scan)
     if plan is None:
         raise EpisodeInvalid("no reachable pick in the pool")
     return SelectResult(world_T_grasp=w_T_g, plan=plan, selection=sel,
