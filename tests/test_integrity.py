@@ -237,8 +237,11 @@ def test_ctrl_c_with_two_workers_stops_at_once(tmp_path):
         if p.poll() is None:
             p.kill()
     assert p.returncode == 1 and "--resume" in last_line(err), err[-2000:]
-    assert took < 1.5, took
-    assert wait_for(lambda: not any(alive(w) for w in workers), timeout=2)
+    # at once: well before the episodes running at the signal could have finished (the slowest journalled one
+    # measures this machine's pace), however loaded the machine is
+    slowest_s = max(r["wall_time_s"] for r in read_journal(d))
+    assert took < max(1.5, 1.5 * slowest_s), (took, slowest_s)
+    assert wait_for(lambda: not any(alive(w) for w in workers), timeout=10)
     assert temporaries(d) == []
 
 

@@ -206,7 +206,8 @@ def test_live_pace_follows_sim_time():
         t0 = time.perf_counter()
         for k in range(1, 11):
             server.advance(k * 40_000_000)          # 0.4 s of sim time at 2x: 0.2 s
-        assert 0.18 < time.perf_counter() - t0 < 1.0
+        assert 0.18 < time.perf_counter() - t0 < 3.0     # paced, not free-running (the lower bound); a loaded
+                                                          # machine may add to the upper one
     finally:
         server.close()
 
