@@ -160,7 +160,7 @@ def _write(directory, camp, records, root, read_episode, scan_streams, episode_p
             if prob:
                 raise InputError(f"{path}: {prob}")
             # the robot's cloud, computed again from the depth image, its calibration and the record's camera pose
-            scan = scan_streams(ep, path, camp.config.cloud)
+            scan = scan_streams(ep, path, camp.config.cloud, frame_tree=False)
             T_from_pose_dict(r["grasp_pose"])  # a malformed pose fails here, not in a user's loader
             # the camera pose the robot believed (the one its cloud was computed with), as the real dataset holds
             # its calibrated transform; a record without it gives the frame tree's

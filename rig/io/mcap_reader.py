@@ -292,12 +292,14 @@ def _intrinsics(cal, topic: str, path):
         raise InputError(f"{path}: {topic} is not a usable calibration ({e})") from None
 
 
-def scan_streams(ep: dict, path, cloud_config=None) -> dict:
+def scan_streams(ep: dict, path, cloud_config=None, frame_tree: bool = True) -> dict:
     """:func:`read_scan_streams` of an episode already read with :func:`read_episode` (``path`` names it in
     errors). The cloud is cropped to ``cloud_config``'s workspace box (:class:`rig.config.CloudConfig`; default:
     the file's ``config.toml``, :func:`crop_config`). ``/scan/points`` is not read: it holds a decimated cloud
     for the viewer (:mod:`rig.io.episode_messages`), and every episode file holds the depth image, its
-    calibration and the camera pose the full cloud is computed from."""
+    calibration and the camera pose the full cloud is computed from. ``frame_tree`` false: ``world_T_optical``
+    is None unless the record has no ``camera_pose`` (it then is the cloud's pose), which saves decoding
+    ``/tf`` for a caller that needs only the cloud."""
     from rig.frames import T_from_pose_dict
 
     color, depth = _first(ep, TOPIC_COLOR), _first(ep, TOPIC_DEPTH)
@@ -332,9 +334,10 @@ def scan_streams(ep: dict, path, cloud_config=None) -> dict:
                          f"{depth_intr.width}x{depth_intr.height}")
 
     t_img = color.log_time_ns
-    world_T_optical = world_T_frame(ep, OPTICAL_FRAME, t_img, where=str(path))
     # the pose the robot believed its camera at (the one its cloud was computed with), else the frame tree's
     camera_pose = ep["record"].get("camera_pose") if isinstance(ep.get("record"), dict) else None
+    world_T_optical = (world_T_frame(ep, OPTICAL_FRAME, t_img, where=str(path)) if frame_tree or not camera_pose
+                       else None)
     try:
         cloud_T = T_from_pose_dict(camera_pose) if camera_pose else world_T_optical
     except (KeyError, TypeError, ValueError) as e:

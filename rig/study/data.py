@@ -229,7 +229,7 @@ def episode_depth_cloud(path: Path) -> np.ndarray:
     from rig.io.mcap_reader import read_episode, scan_streams
 
     try:
-        return scan_streams(read_episode(path, decode=False), path)["points"]
+        return scan_streams(read_episode(path, decode=False), path, frame_tree=False)["points"]
     except InputError as e:
         msg = str(e)
         raise InputError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
