@@ -50,11 +50,12 @@ def pad_friction(material: str, config: Config) -> float:
 @dataclass(frozen=True)
 class SurfaceSamples:
     """Points (N, 3) and outward unit normals (N, 3) on an object's surface, object frame, metres, with a
-    KD-tree of the points (the patch search looks only near a pad)."""
+    KD-tree of the points (the patch search looks only near a pad) and the surface's area (m^2)."""
 
     points: np.ndarray
     normals: np.ndarray
     tree: cKDTree
+    area_m2: float
 
     @classmethod
     def of(cls, vertices: np.ndarray, faces: np.ndarray, seed: int = 0) -> "SurfaceSamples":
@@ -62,7 +63,8 @@ class SurfaceSamples:
         n = int(min(MAX_SURFACE_SAMPLES, max(2000, mesh.area * SURFACE_SAMPLES_PER_M2)))
         pts, face_idx = trimesh.sample.sample_surface(mesh, n, seed=seed)
         pts = np.asarray(pts, float)
-        return cls(points=pts, normals=np.asarray(mesh.face_normals[face_idx], float), tree=cKDTree(pts))
+        return cls(points=pts, normals=np.asarray(mesh.face_normals[face_idx], float), tree=cKDTree(pts),
+                   area_m2=float(mesh.area))
 
 
 @dataclass(frozen=True)
@@ -107,10 +109,5 @@ def pad_patch(samples: SurfaceSamples, world_T_object: np.ndarray, pad_centre: n
         return Patch(0.0, 0.0, 0)
     uv = np.stack([u[on], w[on]], axis=1)
     r = np.linalg.norm(uv - uv.mean(axis=0), axis=1)
-    density = len(samples.points) / max(_area(samples), 1e-12)
+    density = len(samples.points) / max(samples.area_m2, 1e-12)      # samples per m^2, as drawn
     return Patch(mean_radius_m=float(r.mean()), area_m2=k / density, n_points=k)
-
-
-def _area(samples: SurfaceSamples) -> float:
-    return len(samples.points) / SURFACE_SAMPLES_PER_M2 if len(samples.points) < MAX_SURFACE_SAMPLES else \
-        float("nan")
