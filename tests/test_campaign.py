@@ -14,9 +14,8 @@ import pytest
 
 from rig.campaign.journal import read_journal
 from rig.campaign.check import check_campaign
-from conftest import children, collect, collect_process
+from conftest import ROOT, children, collect, collect_process
 
-ROOT = Path(__file__).resolve().parents[1]
 OBJECTS = "diced_tomatoes_can,salt"
 ARGS = ["--objects", OBJECTS, "--attempts", "4", "--upright", "2", "--seed", "5"]
 

@@ -1,6 +1,5 @@
 """Configuration: defaults valid, TOML round trip, bad values refused with the key named."""
 
-from pathlib import Path
 
 import pytest
 
@@ -8,7 +7,6 @@ from rig.config import Config, config_from_dict, config_from_toml, load_config
 from rig.errors import InputError
 from conftest import collect
 
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_defaults_are_the_papers_protocol():

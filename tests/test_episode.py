@@ -1,7 +1,6 @@
 """The episode: obvious outcomes must come out right, labels are consistent, the same seed repeats."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +10,6 @@ from rig.episode.runner import EpisodeRunner
 from rig.frames import make_T
 from conftest import collect
 
-ROOT = Path(__file__).resolve().parents[1]
 
 # a top-down grasp frame: approach (x) straight down, closing (z) along world x, y = z cross x
 TOP_DOWN_R = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])

@@ -29,9 +29,8 @@ from rig.io.topics import OPTICAL_FRAME, TOPICS
 from rig.frames import make_T, pose_dict, quat_wxyz_to_mat, world_T_optical_from_camera, xyzw_to_wxyz
 from rig.sensing.camera import Intrinsics, backproject
 from rig.sensing.cloud import crop_mask
-from conftest import node_checker
+from conftest import ROOT, node_checker
 
-ROOT = Path(__file__).resolve().parent.parent
 CHECKER_DIR = ROOT / ".ci" / "mcap_check"
 
 START_NS = 1_700_000_000_123_456_789

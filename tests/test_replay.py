@@ -11,7 +11,6 @@ from mcap.writer import CompressionType, Writer
 from rig.io.mcap_reader import read_episode
 from conftest import collect, node_checker
 
-ROOT = Path(__file__).resolve().parents[1]
 TOPICS = {"/tf", "/tf_static", "/scene", "/camera/color/image", "/camera/depth/image", "/camera/color/camera_info",
           "/camera/depth/camera_info", "/scan/points", "/grasp/candidates", "/grasp/selected", "/episode/phase",
           "/episode/result"}

@@ -6,9 +6,7 @@ labels, frames, the gripper cloud, folds, the report, refusals), never a learnin
 
 import json
 import shutil
-import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +20,7 @@ from rig.study import REPRESENTATIONS, REPRESENTATION_TITLES  # noqa: E402
 from rig.study.data import load_samples  # noqa: E402
 from rig.study.representations import build_inputs, gripper_cloud, to_grasp_frame  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import collect_process  # noqa: E402
 OBJECTS = {7: "diced_tomatoes_can", 19: "salt"}
 QUICK = ["--epochs", "1", "--folds", "2", "--width", "small", "--points", "256", "--threads", "1"]
 
@@ -236,8 +234,7 @@ def test_train_on_a_campaign_and_test_on_the_real_layout(campaign, exported, tmp
 
 
 def test_bad_input_exits_2_with_one_error_line(campaign, tmp_path, capsys):
-    r = subprocess.run([sys.executable, str(ROOT / "collect.py"), "study", str(tmp_path / "nowhere")],
-                       capture_output=True, text=True)
+    r = collect_process("study", tmp_path / "nowhere")
     assert r.returncode == 2 and "nowhere" in one_error_line(r.stderr)
     (tmp_path / "empty").mkdir()
     code, _, err = run(tmp_path / "empty", capsys=capsys)

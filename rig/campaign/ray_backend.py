@@ -87,9 +87,7 @@ def dependency_versions() -> dict[str, str]:
 def runtime_env(staged: Path, pip: bool = False, versions: dict[str, str] | None = None) -> dict:
     """The job's runtime environment: the staged code as ``working_dir``, the workers' thread settings and, with
     ``pip``, the dependencies pinned to this machine's versions."""
-    from rig.campaign.runner import WORKER_ENV
-    env: dict = {"working_dir": str(staged),
-                 "env_vars": {k: os.environ.get(k, v) for k, v in WORKER_ENV.items()}}
+    env: dict = {"working_dir": str(staged), **task_env()}
     if pip:
         versions = dependency_versions() if versions is None else versions
         env["pip"] = {"packages": [f"{k}=={v}" for k, v in versions.items()], "pip_check": False}

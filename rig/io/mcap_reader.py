@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import io
 import json
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -324,10 +324,7 @@ def scan_streams(ep: dict, path, cloud_config=None, frame_tree: bool = True) -> 
     if d.encoding != "16UC1":
         raise InputError(f"{path}: depth image encoding {d.encoding!r}, expected 16UC1")
     depth_mm = np.frombuffer(d.data, "<u2").reshape(d.height, d.step // 2)[:, : d.width].astype(np.uint16)
-    cal = info.decoded()
-    k = cal.K
-    camera_info = {"width": int(cal.width), "height": int(cal.height), "fx": float(k[0]), "fy": float(k[4]),
-                   "cx": float(k[2]), "cy": float(k[5])}
+    camera_info = asdict(_intrinsics(info.decoded(), info.topic, path))
     depth_intr = _intrinsics(depth_info.decoded(), depth_info.topic, path)
     if (depth_intr.height, depth_intr.width) != depth_mm.shape:
         raise InputError(f"{path}: the depth image is {d.width}x{d.height}, its calibration "
