@@ -48,7 +48,8 @@ class PhysicsConfig:
                                               " free_move_margin_m (checked before they run) are played back"
                                               " kinematically instead of simulated: nothing they do can change"
                                               " a label, and the file still shows them")
-    free_move_margin_m: float = _f(0.01, 0.0, 0.5, doc="clearance a move needs to be played back kinematically")
+    free_move_margin_m: float = _f(0.01, 0.0, 0.025, doc="clearance a move needs to be played back kinematically"
+                                                          " (below the shoulder's 28 mm over the table)")
 
 
 @dataclass(frozen=True)

@@ -88,14 +88,15 @@ class Rig:
         # the scan poses depend on the nominal robot and the camera only: found once per process
         self.scan_poses = scan_poses_for(config.camera, self.scene, self.arm)
         self.planner = GraspPlanner(self.scene, self.arm, config)
-        # the truth, for motions played back without physics: the true object, a wider margin
+        # the true rig: the arm's kinematic errors into the physics model, the pads' friction for the material
+        self.calibration = draw_calibration(calibration_seed, config.errors)
+        apply_kinematic_errors(self.scene.model, self.calibration)
+        # the truth, for motions played back without physics: the true arm (a copy of the physics model made
+        # after its errors went in) and the true object, with a wider margin
         from rig.robot.clearance import ClearanceChecker
         sc = self.scene
         self.free_space = ClearanceChecker(sc.model, sc.arm_qpos_adr, sc.data, sc.object_body_id,
                                            margin_m=config.physics.free_move_margin_m)
-        # the true rig: the arm's kinematic errors into the physics model, the pads' friction for the material
-        self.calibration = draw_calibration(calibration_seed, config.errors)
-        apply_kinematic_errors(self.scene.model, self.calibration)
         self.material = getattr(self.obj, "material", "pp")
         self.pad_mu = pad_friction(self.material, config)
         for g in self.scene.pad_geom_ids:

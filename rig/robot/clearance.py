@@ -2,8 +2,11 @@
 
 A joint-space move is *clear* when, at configurations sampled along it (at most ``STEP_RAD`` apart in every
 joint), no geom of the moving robot (every body below ``base_link``) touches an obstacle, as MuJoCo's own
-collision detection finds it on a private model and data (the simulation state is never touched). Contacts
-between the robot's own links are not modelled (the UR5 model has no self-collision pairs).
+collision detection finds it on a private copy of the model and its own data (the simulation is never
+touched). "Touches" means closer than ``margin_m``: the copy's robot geoms get that collision margin, so that
+MuJoCo reports every robot-obstacle pair nearer than it. Contacts between the robot's own links are not modelled
+(the UR5 model has no self-collision pairs). The margin must stay below the UR5 shoulder's height over the table
+it stands on (28 mm), or every configuration counts as touching.
 
 What the planner knows of the world is its *planning scene*:
 
@@ -16,6 +19,8 @@ What the planner knows of the world is its *planning scene*:
 """
 
 from __future__ import annotations
+
+import copy
 
 import mujoco
 import numpy as np
@@ -52,25 +57,36 @@ class ClearanceChecker:
     """Checks robot configurations and joint paths against a planning scene (module docstring).
 
     ``model``: the planning model (for ``perceived``: the rig without the object, with obstacle spheres; for
-    ``true``: the physics model). ``state_source``: the data whose ``qpos`` the checks start from (the object's
-    pose for ``true``); the arm joints are then set to the configuration checked.
+    ``true``: the physics model). It is copied: the margins and obstacle spheres go into the copy, and later
+    changes to ``model`` are not seen. ``state_source``: the data whose ``qpos`` the checks start from (the
+    object's pose for ``true``); the arm joints are then set to the configuration checked.
     """
 
     def __init__(self, model: mujoco.MjModel, arm_qpos_adr: np.ndarray, state_source: mujoco.MjData | None = None,
                  object_body_id: int | None = None, margin_m: float = MARGIN_M):
-        m = model
+        m = copy.copy(model)     # MjModel's copy is a deep copy (mj_copyModel)
         self.model = m
         self.margin_m = float(margin_m)
-        self.data = mujoco.MjData(m)
         self.arm_qpos_adr = np.asarray(arm_qpos_adr, int)
         self._source = state_source
         self._moving_geom = moving_geoms(m)
+        # contacts are generated for pairs closer than the larger of their geoms' margins; the broadphase reads
+        # each body's compiled body_margin (the largest of its geoms'), so both are set
+        m.geom_margin[:] = 0.0
+        m.geom_margin[self._moving_geom] = self.margin_m
+        m.body_margin[:] = 0.0
+        np.maximum.at(m.body_margin, m.geom_bodyid, m.geom_margin)
+        self.data = mujoco.MjData(m)
         env_bodies = {m.body("world").id}
         if object_body_id is not None:
             env_bodies.add(object_body_id)
         self._env_geom = np.isin(m.geom_bodyid, list(env_bodies))
         self._obstacles = np.array([i for i in range(m.ngeom) if (m.geom(i).name or "").startswith("obstacle_")],
                                    dtype=int)
+        if len(self._obstacles):
+            # the obstacle spheres are world geoms moved after compiling: the world body's bounding-volume
+            # hierarchy (the midphase) was built with them parked and would never report them
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
         self.n_obstacles = 0
 
     def set_obstacles(self, points_m: np.ndarray | None) -> int:
@@ -107,10 +123,8 @@ class ClearanceChecker:
         m, d = self.model, self.data
         d.qpos[self.arm_qpos_adr] = q6
         mujoco.mj_fwdPosition(m, d)
-        for i in range(d.ncon):
+        for i in range(d.ncon):        # every contact is nearer than the margin (the model's geom margins)
             c = d.contact[i]
-            if c.dist > self.margin_m:
-                continue
             g1, g2 = c.geom1, c.geom2
             if (self._moving_geom[g1] and self._env_geom[g2]) or (self._moving_geom[g2] and self._env_geom[g1]):
                 return False
@@ -121,8 +135,8 @@ class ClearanceChecker:
         q0, q1 = np.asarray(q_from, float), np.asarray(q_to, float)
         n = max(2, int(np.ceil(np.max(np.abs(q1 - q0)) / STEP_RAD)) + 1)
         self._sync()
-        # check the end first (most likely to collide), then the rest
-        for s in np.concatenate([[1.0], np.linspace(0.0, 1.0, n)[1:-1]]):
+        # check the end first (most likely to collide), then the rest from the start
+        for s in np.concatenate([[1.0], np.linspace(0.0, 1.0, n)[:-1]]):
             if not self._clear_at(q0 + s * (q1 - q0)):
                 return False
         return True

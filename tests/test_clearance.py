@@ -1,0 +1,91 @@
+"""The planner's collision checks: a configuration counts as touching exactly when a robot geom comes nearer
+an obstacle than the checker's margin, measured against MuJoCo's own distance between the two geoms."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from rig.frames import make_T
+from rig.robot.arm import Arm
+from rig.robot.clearance import ClearanceChecker, add_obstacle_spheres, moving_geoms
+
+DOWN = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])   # approach (+x) pointing down
+
+
+@pytest.fixture(scope="module")
+def arm(rig_scene):
+    rig_scene.reset()
+    return Arm(rig_scene)
+
+
+def _tool_down(arm: Arm, scene, tcp_z_m: float) -> np.ndarray:
+    q = arm.ik(make_T(DOWN, [-0.45, 0.05, tcp_z_m]), q_init=scene.home_qpos)
+    assert q is not None
+    return q
+
+
+def _nearest_to_table_m(scene, q6: np.ndarray) -> float:
+    """The smallest distance between a collidable robot geom and the table top at ``q6`` (mj_geomDistance).
+    The shoulder stands 29 mm over the table whatever the pose; the poses here bring the fingers nearer."""
+    m = scene.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = scene.data.qpos
+    d.qpos[scene.arm_qpos_adr] = q6
+    mujoco.mj_fwdPosition(m, d)
+    table = m.geom("table").id
+    robot = np.flatnonzero(moving_geoms(m) & (m.geom_contype > 0))
+    return min(mujoco.mj_geomDistance(m, d, int(g), table, 0.5, None) for g in robot)
+
+
+def test_a_configuration_touches_exactly_when_nearer_than_the_margin(rig_scene, arm):
+    scene = rig_scene
+    margins0 = scene.model.geom_margin.copy(), scene.model.body_margin.copy()
+    q = _tool_down(arm, scene, 0.035)
+    gap_m = _nearest_to_table_m(scene, q)
+    assert 0.005 < gap_m < 0.02, gap_m          # the fingertips a little above the table
+    near = ClearanceChecker(scene.model, scene.arm_qpos_adr, margin_m=gap_m + 0.002)
+    far = ClearanceChecker(scene.model, scene.arm_qpos_adr, margin_m=gap_m - 0.002)
+    assert not near.config_clear(q)
+    assert far.config_clear(q)
+    # a centimetre lower the fingertips are in the table: touching at any margin
+    q_in = _tool_down(arm, scene, 0.035 - gap_m - 0.01)
+    assert _nearest_to_table_m(scene, q_in) <= 0.0
+    assert not ClearanceChecker(scene.model, scene.arm_qpos_adr, margin_m=0.0).config_clear(q_in)
+    # the checkers work on copies: the physics model's margins are untouched
+    np.testing.assert_array_equal(scene.model.geom_margin, margins0[0])
+    np.testing.assert_array_equal(scene.model.body_margin, margins0[1])
+
+
+def test_a_path_is_clear_only_if_every_sample_along_it_is(rig_scene, arm):
+    scene = rig_scene
+    checker = ClearanceChecker(scene.model, scene.arm_qpos_adr, margin_m=0.003)
+    q_high, q_mid = _tool_down(arm, scene, 0.45), _tool_down(arm, scene, 0.10)
+    q_in = _tool_down(arm, scene, 0.01)
+    assert checker.path_clear(q_high, q_mid)
+    assert not checker.path_clear(q_high, q_in)
+    assert not checker.path_clear(q_in, q_high)      # the start is checked too
+
+
+def test_the_perceived_object_blocks_where_its_points_are(rig_scene, arm):
+    from rig.config import Config
+    from rig.model.scene import build_spec, quiet_mujoco
+    scene = rig_scene
+    with quiet_mujoco():
+        model = build_spec(Config().validate(), None, customize=add_obstacle_spheres).compile()
+    checker = ClearanceChecker(model, scene.arm_qpos_adr)
+    q = _tool_down(arm, scene, 0.30)
+    tcp = arm.fk(q)["tcp"][:3, 3]
+    assert checker.config_clear(q)                               # nothing perceived yet
+    between_fingers = tcp + np.array([0.0, 0.0, 0.01])
+    # a small cloud right at the tcp (between the open fingers) touches nothing ...
+    assert checker.set_obstacles(between_fingers[None, :]) == 1
+    assert checker.config_clear(q)
+    # ... a wall of points across the hand's path does
+    ys, zs = np.meshgrid(np.linspace(-0.08, 0.08, 17), np.linspace(-0.02, 0.02, 5))
+    wall = tcp + np.column_stack([np.zeros(ys.size), ys.ravel(), zs.ravel() + 0.04])
+    assert checker.set_obstacles(wall) > 10
+    assert not checker.config_clear(q)
+    assert checker.set_obstacles(None) == 0
+    assert checker.config_clear(q)
