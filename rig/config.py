@@ -24,9 +24,10 @@ from rig.model import specs
 
 
 def _f(default: Any, lo: float | None = None, hi: float | None = None, choices: tuple | None = None,
-       doc: str = "") -> Any:
-    """A config field with its admissible range (inclusive) or choices, and a one-line doc."""
-    return field(default=default, metadata={"lo": lo, "hi": hi, "choices": choices, "doc": doc})
+       doc: str = "", kind: type | None = None) -> Any:
+    """A config field with its admissible range (inclusive) or choices, and a one-line doc. ``kind``: its type
+    when the default (None: filled in after construction) does not say it."""
+    return field(default=default, metadata={"lo": lo, "hi": hi, "choices": choices, "doc": doc, "kind": kind})
 
 
 # Real rig: Robotiq force request 150 of 255 (§4), on the assumed linear map of 0..255 onto 20..235 N.
@@ -215,48 +216,68 @@ class ProtocolConfig:
                                          "at most this many times (rig/campaign/protocol.py)")
 
 
+#: Magnitudes of the default ("calibrated") preset: docs/reality_gap.md gives each source and range.
+CALIBRATED_ERRORS: dict[str, float] = {
+    "hand_eye_translation_mm": 5.0,
+    "hand_eye_rotation_deg": 1.0,
+    "link_offset_mm": 0.75,
+    "joint_offset_deg": 0.075,
+    "disparity_bias_px": 0.1,
+    "disparity_correlated_px": 0.06,
+    "disparity_correlation_px": 4.0,
+    "edge_flying": 0.25,
+    "grip_force_sigma_n": 15.0,
+}
+
+#: Magnitudes of the "ideal" preset: every error source off (the noise's correlation length stays).
+IDEAL_ERRORS: dict[str, float] = {
+    "hand_eye_translation_mm": 0.0, "hand_eye_rotation_deg": 0.0, "link_offset_mm": 0.0, "joint_offset_deg": 0.0,
+    "disparity_bias_px": 0.0, "disparity_correlated_px": 0.0, "edge_flying": 0.0, "grip_force_sigma_n": 0.0}
+
+
 @dataclass(frozen=True)
 class ErrorsConfig:
     """The reality-gap model's random error sources (docs/reality_gap.md gives each source and range).
 
     Drawn once per campaign (one robot, one camera unit, one calibration; from the campaign seed): the hand-eye
     calibration error, the UR5's kinematic error, the camera's disparity bias. Drawn per episode (from the
-    episode seed): the correlated depth noise, the flying pixels, the grip force. ``preset = "ideal"`` sets
-    every magnitude to 0 unless given explicitly (the error-free rig, to measure the gap).
+    episode seed): the correlated depth noise, the flying pixels, the grip force. A magnitude not given takes
+    its preset's value: ``CALIBRATED_ERRORS`` (the default preset) or ``IDEAL_ERRORS`` (``preset = "ideal"``:
+    every source off, the error-free rig, to measure the gap); one given explicitly applies under either.
     """
 
     preset: str = _f("calibrated", choices=("calibrated", "ideal"),
                      doc="calibrated = the magnitudes below; ideal = all 0 (any given explicitly still applies)")
-    hand_eye_translation_mm: float = _f(5.0, 0.0, 50.0,
+    hand_eye_translation_mm: float = _f(None, kind=float, lo=0.0, hi=50.0,
                                         doc="RMS of the hand-eye calibration's translation error (easy_handeye on"
                                             " a UR arm: 1-8 mm; per campaign)")
-    hand_eye_rotation_deg: float = _f(1.0, 0.0, 10.0,
+    hand_eye_rotation_deg: float = _f(None, kind=float, lo=0.0, hi=10.0,
                                       doc="RMS of its rotation error (0.2-1.5 deg; per campaign)")
-    link_offset_mm: float = _f(0.75, 0.0, 10.0,
+    link_offset_mm: float = _f(None, kind=float, lo=0.0, hi=10.0,
                                doc="sigma per axis of each UR5 link frame's offset between the true arm and the"
                                    " nominal model the planner uses (estimate; per campaign)")
-    joint_offset_deg: float = _f(0.075, 0.0, 5.0,
+    joint_offset_deg: float = _f(None, kind=float, lo=0.0, hi=5.0,
                                  doc="sigma of each UR5 joint's zero offset (estimate; per campaign)")
-    disparity_bias_px: float = _f(0.1, 0.0, 2.0,
+    disparity_bias_px: float = _f(None, kind=float, lo=0.0, hi=2.0,
                                   doc="sigma of the camera unit's disparity offset: the D435's <2% at 2 m is"
                                       " ~0.2 px (per campaign)")
-    disparity_correlated_px: float = _f(0.06, 0.0, 2.0,
+    disparity_correlated_px: float = _f(None, kind=float, lo=0.0, hi=2.0,
                                         doc="sigma of the spatially correlated disparity noise of stereo matching"
                                             " (estimate; per scan)")
-    disparity_correlation_px: float = _f(4.0, 0.5, 50.0,
+    disparity_correlation_px: float = _f(None, kind=float, lo=0.5, hi=50.0,
                                          doc="its correlation length, px (the matching window; estimate)")
-    edge_flying: float = _f(0.25, 0.0, 1.0,
+    edge_flying: float = _f(None, kind=float, lo=0.0, hi=1.0,
                             doc="probability that a pixel at a depth edge floats between fore- and background"
                                 " (a flying pixel) instead of being valid or dropped (estimate; per scan)")
-    grip_force_sigma_n: float = _f(15.0, 0.0, 100.0,
+    grip_force_sigma_n: float = _f(None, kind=float, lo=0.0, hi=100.0,
                                    doc="sigma of the grip force about the commanded value, clipped at 2 sigma"
                                        " (current-controlled, contact-location dependent: estimate; per episode)")
 
-
-#: Magnitudes of the "ideal" preset: every error source off.
-IDEAL_ERRORS: dict[str, Any] = {
-    "hand_eye_translation_mm": 0.0, "hand_eye_rotation_deg": 0.0, "link_offset_mm": 0.0, "joint_offset_deg": 0.0,
-    "disparity_bias_px": 0.0, "disparity_correlated_px": 0.0, "edge_flying": 0.0, "grip_force_sigma_n": 0.0}
+    def __post_init__(self) -> None:
+        preset = {**CALIBRATED_ERRORS, **IDEAL_ERRORS} if self.preset == "ideal" else CALIBRATED_ERRORS
+        for name, value in preset.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
 
 
 @dataclass(frozen=True)
@@ -335,15 +356,17 @@ class Config:
 
 
 def _preset_values(values: dict[str, Any]) -> dict[str, Any]:
-    """``[errors]`` values with the preset's magnitudes under the ones given explicitly."""
-    if isinstance(values, dict) and values.get("preset") == "ideal":
-        return {**IDEAL_ERRORS, **values}
+    """``[errors]`` changes with the new preset's magnitudes under the ones given explicitly (a replace copies
+    the old section's resolved magnitudes otherwise)."""
+    if isinstance(values, dict) and "preset" in values:
+        preset = IDEAL_ERRORS if values["preset"] == "ideal" else CALIBRATED_ERRORS
+        return {**CALIBRATED_ERRORS, **preset, **values}
     return values
 
 
 def _check_value(value: Any, f: dataclasses.Field, key: str, default: Any) -> Any:
     """Type-check and range-check one value, converting ints to floats and lists to tuples."""
-    want = type(default)
+    want = f.metadata.get("kind") or type(default)
     if want is bool:
         if not isinstance(value, bool):
             raise InputError(f"{key} = {value!r}: expected true or false")
@@ -399,8 +422,6 @@ def config_from_dict(data: dict[str, Any], source: str = "config") -> Config:
         cls = sections[sec_name].default_factory  # type: ignore[misc]
         known = {f.name: f for f in fields(cls)}
         checked = {}
-        if sec_name == "errors":
-            values = _preset_values(values)
         values = _renamed(sec_name, values, source)
         for key, value in values.items():
             if key not in known:

@@ -33,6 +33,12 @@ def test_calibration_is_a_function_of_its_seed_and_the_ideal_preset_draws_nothin
     # the ideal preset keeps a magnitude given explicitly (one source at a time)
     one = config_from_dict({"errors": {"preset": "ideal", "hand_eye_rotation_deg": 0.4}}).errors
     assert one.hand_eye_rotation_deg == 0.4 and one.hand_eye_translation_mm == 0.0
+    # ... the same built in Python, from a campaign's config.toml, or by replacing the preset
+    from rig.config import ErrorsConfig
+    assert ErrorsConfig(preset="ideal") == ideal and not draw_calibration(3, ErrorsConfig(preset="ideal")).any
+    assert ErrorsConfig(preset="ideal", hand_eye_rotation_deg=0.4) == one
+    assert config_from_dict(Config().replace(errors={"preset": "ideal"}).to_dict()).errors == ideal
+    assert Config().replace(errors={"preset": "ideal"}).replace(errors={"preset": "calibrated"}).errors == e
 
 
 def test_the_robot_perceives_from_a_believed_camera_pose_and_moves_a_true_arm():
