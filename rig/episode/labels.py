@@ -20,7 +20,6 @@ import mujoco
 import numpy as np
 
 from rig.episode.context import EpisodeInvalid
-from rig.frames import T_inv
 
 HOLD_FORCE_N = 1.0       # a pad "touches" the object with at least this normal force
 MIN_GAP_M = 0.002        # below this pad gap the gripper counts as fully closed (nothing between the pads)
@@ -47,9 +46,8 @@ def check_physics(scene, where: str) -> None:
 
 def object_in_tcp(scene) -> np.ndarray:
     """The object's centre of mass in the tcp frame (m)."""
-    w_T_tcp = scene.world_T_site(scene.tcp_site_id)
-    com_w = scene.data.xipos[scene.object_body_id]
-    return (T_inv(w_T_tcp) @ np.append(com_w, 1.0))[:3]
+    d, tcp = scene.data, scene.tcp_site_id
+    return d.site_xmat[tcp].reshape(3, 3).T @ (d.xipos[scene.object_body_id] - d.site_xpos[tcp])
 
 
 def object_R_in_tcp(scene) -> np.ndarray:
