@@ -232,3 +232,24 @@ def test_camera_info_dict_is_a_ros_camera_info():
     assert np.allclose(P[:, :3], intr.K) and np.allclose(P[:, 3], 0)
     assert np.allclose(np.reshape(info["R"], (3, 3)), np.eye(3))
     assert set(info["roi"]) == {"x_offset", "y_offset", "height", "width", "do_rectify"}
+
+
+def test_a_render_depends_only_on_the_state_not_on_what_the_camera_saw_before(can_runner):
+    """A fresh camera (a resumed campaign, a stream moved to another worker) sees exactly what a camera that
+    rendered another view first sees."""
+    rig = can_runner.rig
+    scene, cfg = rig.scene, rig.config.camera
+    seen, fresh = DepthCamera(scene.model, "wrist_camera", cfg), DepthCamera(scene.model, "wrist_camera", cfg)
+    try:
+        scene.reset(rig.scan_poses[0].q)
+        seen.render(scene.data)
+        scene.reset(rig.scan_poses[1].q)
+        rgb, depth = seen.render(scene.data)
+        rgb_f, depth_f = fresh.render(scene.data)
+        assert np.count_nonzero(depth > 0) > 1000 and rgb.std() > 10     # a real image
+        np.testing.assert_array_equal(rgb, rgb_f)
+        np.testing.assert_array_equal(depth, depth_f)
+    finally:
+        seen.close()
+        fresh.close()
+        scene.reset()

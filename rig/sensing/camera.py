@@ -440,8 +440,11 @@ class DepthCamera:
     """A simulated D435 on a MuJoCo camera: RGB + z-depth in one render pass, the noise model, point clouds.
 
     The GL context, ``MjrContext`` and ``MjvScene`` are created once and reused (headless EGL by default).
-    One ``mjv_updateScene`` and one ``mjr_render`` serve both images: colour and the depth buffer are read from
-    the same frame, the depth buffer is linearised to z-depth in metres. Only geoms in ``visible_groups``
+    One ``mjr_render`` serves both images: colour and the depth buffer are read from the same frame, the depth
+    buffer is linearised to z-depth in metres. The scene is updated twice before it: one ``mjv_updateScene``
+    leaves float32 traces (one ulp of depth, one level of colour) of the scene it updated before, so a
+    render would depend on what the camera saw last (a resumed or moved campaign stream would then differ
+    from an uninterrupted one); the second update of the same state gives the same scene whatever came before. Only geoms in ``visible_groups``
     are seen (visual geoms; collision-only hulls live in group 3); sites, frames and the skybox are hidden.
 
     With ``cfg.depth_backend == "raycast"`` depth comes from ``mj_multiRay`` instead (GL-free, the same
@@ -548,7 +551,9 @@ class DepthCamera:
         self._ensure_gl()
         self._gl.make_current()
         m = self.model
-        mujoco.mjv_updateScene(m, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL.value, self._scn)
+        for _ in range(2):      # twice: the second update does not depend on the scene before (class docstring)
+            mujoco.mjv_updateScene(m, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL.value,
+                                   self._scn)
         mujoco.mjr_render(self._rect, self._scn, self._con)
         mujoco.mjr_readPixels(self._rgb_buf if rgb else None, self._depth_buf if depth else None,
                               self._rect, self._con)
