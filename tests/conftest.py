@@ -100,6 +100,35 @@ def collect_process(*args, cwd=None, check: bool = False, timeout: float = 900,
     return r
 
 
+# ------------------------------------------------------------------------------------------- campaign checks
+
+
+def comparable(directory) -> list[dict]:
+    """A campaign's journal without the measured wall times (what two runs of one seed must agree on)."""
+    from rig.campaign.journal import read_journal
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in read_journal(directory)]
+
+
+def tree(d) -> dict:
+    """Every file and folder under ``d`` with its bytes; lock files by name only (taking a lock writes the pid)."""
+    return {str(p.relative_to(d)): (p.read_bytes() if p.is_file() and p.name != ".lock" else None)
+            for p in sorted(Path(d).rglob("*"))}
+
+
+def last_line(text: str) -> str:
+    lines = text.strip().splitlines()
+    return lines[-1] if lines else ""
+
+
+def refused(r, needle: str | None = None) -> None:
+    """Exit 2, the last stderr line an ``error:`` naming ``needle``, no traceback."""
+    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-3000:])
+    last = last_line(r.stderr)
+    assert "error:" in last and "Traceback" not in r.stderr, r.stderr[-3000:]
+    if needle is not None:
+        assert needle in last, last
+
+
 # ------------------------------------------------------------------------------------------- shared models
 
 

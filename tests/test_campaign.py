@@ -1,5 +1,6 @@
 """Campaigns end to end: the protocol's rules, resume after kill -9, workers and backends, report, export."""
 
+import heapq
 import json
 import os
 import shutil
@@ -7,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,21 +16,11 @@ import pytest
 
 from rig.campaign.journal import read_journal
 from rig.campaign.check import check_campaign
-from conftest import ROOT, children, collect, collect_process
+from rig.campaign.runner import pick_stream
+from conftest import ROOT, children, collect, collect_process, comparable
 
 OBJECTS = "diced_tomatoes_can,salt"
 ARGS = ["--objects", OBJECTS, "--attempts", "4", "--upright", "2", "--seed", "5"]
-
-
-
-
-def comparable(directory):
-    out = []
-    for r in read_journal(directory):
-        r = dict(r)
-        r.pop("wall_time_s")
-        out.append(r)
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +69,73 @@ def test_two_workers_give_the_same_journal(reference, tmp_path):
     d = tmp_path / "w2"
     collect("run", *ARGS, "--workers", "2", "--out", d, check=True)
     assert comparable(d) == comparable(reference)
+
+
+@dataclass
+class _Sim:
+    """A stream in the schedule model: episodes of ``cost_s`` each."""
+
+    cost_s: float
+    remaining: int
+    owner: int | None = None
+    busy: bool = False
+    last_run: int = -1
+    runs: list = field(default_factory=list)      # (start, end) of each attempt
+
+
+def _makespan(costs_s, attempts, workers, active, steal):
+    """The local pool's dispatch (every idle worker takes its own or a new stream, then may take over a
+    waiting one) on streams of fixed episode costs, in virtual time."""
+    streams = [_Sim(c, attempts) for c in costs_s]
+    idle, running, clock, now = set(range(workers)), [], 0, 0.0
+    while True:
+        for pass_steal in ((False, True) if steal else (False,)):
+            for w in sorted(idle):
+                s = pick_stream(w, streams, active, pass_steal)
+                if s is not None:
+                    s.busy, s.owner, s.last_run = True, w, clock
+                    clock += 1
+                    idle.discard(w)
+                    heapq.heappush(running, (now + s.cost_s, clock, w, streams.index(s), now))
+        if not running:
+            break
+        now, _, w, i, start = heapq.heappop(running)
+        s = streams[i]
+        s.busy, s.remaining = False, s.remaining - 1
+        s.runs.append((start, now))
+        idle.add(w)
+    for s in streams:        # each stream ran all its attempts, one after the other
+        assert s.remaining == 0 and len(s.runs) == attempts
+        assert all(a[1] <= b[0] + 1e-12 for a, b in zip(s.runs, s.runs[1:]))
+    return now
+
+
+def test_the_pool_keeps_the_streams_level_so_the_workers_end_together():
+    costs = [0.30, 0.35, 0.45, 0.50]          # s per episode, as the bench's four objects differ
+    level = sum(costs) * 10 / 2               # all work split evenly over 2 workers
+    whole = _makespan(costs, 10, 2, active=1, steal=False)   # one stream at a time to its end
+    taken_turns = _makespan(costs, 10, 2, active=2, steal=True)     # the pool: 4 streams / 2 workers
+    assert whole >= level + 0.4
+    assert taken_turns <= level + max(costs)
+    # 20 streams of 75 on 2 workers (10 each), costs spread like a campaign's objects, cheapest first
+    costs = list(np.linspace(0.25, 0.55, 20))
+    assert _makespan(costs, 75, 2, active=10, steal=True) <= sum(costs) * 75 / 2 + max(costs)
+    assert _makespan(costs, 75, 2, active=1, steal=False) >= sum(costs) * 75 / 2 + 5.0
+    # more workers than streams: the extra workers wait, no stream runs twice at once
+    assert _makespan([0.3, 0.4], 5, 4, active=1, steal=True) == pytest.approx(2.0)
+
+
+def test_streams_that_move_between_workers_give_the_same_episodes(tmp_path):
+    args = ["--objects", "salt,soap_box,diced_tomatoes_can", "--attempts", "3", "--upright", "1", "--seed", "2",
+            "--no-progress"]
+    one, two = tmp_path / "w1", tmp_path / "w2"
+    collect("run", *args, "--workers", "1", "--out", one, check=True)
+    collect("run", *args, "--workers", "2", "--out", two, check=True)
+    assert comparable(two) == comparable(one)
+    files = sorted(p.relative_to(one) for p in (one / "episodes").rglob("*.mcap"))
+    assert len(files) == 9
+    for f in files:
+        assert (two / f).read_bytes() == (one / f).read_bytes(), f
 
 
 def test_ray_backend_gives_the_same_journal(reference, tmp_path):

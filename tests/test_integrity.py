@@ -20,32 +20,10 @@ from rig.campaign.journal import read_journal
 from rig.campaign.lock import CampaignLock
 from rig.config import config_from_dict
 from rig.errors import InputError
-from conftest import ROOT, children, collect, default_signals
+from conftest import ROOT, children, collect, comparable, default_signals, last_line, refused, tree
 
 ARGS = ["--objects", "salt", "--attempts", "3", "--upright", "1", "--seed", "5"]
 ARGS2 = ["--objects", "salt,soap_box", "--attempts", "4", "--upright", "2", "--seed", "5"]
-
-
-def comparable(directory):
-    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in read_journal(directory)]
-
-
-def last_line(text):
-    lines = text.strip().splitlines()
-    return lines[-1] if lines else ""
-
-
-def refused(r, needle=None):
-    """Exit 2, the last stderr line an ``error:`` naming ``needle``, no traceback."""
-    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-3000:])
-    assert last_line(r.stderr).startswith("error:") or "error:" in last_line(r.stderr)
-    assert "Traceback" not in r.stderr
-    if needle is not None:
-        assert needle in last_line(r.stderr), last_line(r.stderr)
-
-
-def tree(d):
-    return {str(p.relative_to(d)): (p.read_bytes() if p.is_file() else None) for p in sorted(Path(d).rglob("*"))}
 
 
 @pytest.fixture(scope="module")

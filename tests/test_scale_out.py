@@ -12,26 +12,10 @@ from rig.campaign.check import check_campaign
 from rig.campaign.journal import read_journal
 from rig.campaign.runner import format_seeds, parse_seeds
 from rig.errors import InputError
-from conftest import ROOT, collect, collect_process, default_signals
+from conftest import ROOT, collect, collect_process, comparable, default_signals, refused, tree
 
 TINY = ["--objects", "salt,soap_box", "--attempts", "2", "--upright", "1"]
 ONE = ["--objects", "salt", "--attempts", "2", "--upright", "1"]
-
-
-def comparable(directory):
-    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in read_journal(directory)]
-
-
-def tree(d):
-    """Every file and folder under ``d`` with its bytes; lock files by name only (taking a lock writes the pid)."""
-    return {str(p.relative_to(d)): (p.read_bytes() if p.is_file() and p.name != ".lock" else None)
-            for p in sorted(Path(d).rglob("*"))}
-
-
-def refused(r, needle):
-    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-3000:])
-    last = r.stderr.strip().splitlines()[-1]
-    assert last.startswith("error:") and needle in last and "Traceback" not in r.stderr, r.stderr[-3000:]
 
 
 # ------------------------------------------------------------------------------------------- seeds

@@ -215,20 +215,58 @@ def run_object_job(job: ObjectJob, mcap_dir: Path | None, live=None) -> Iterator
     the bytes come back to the caller (Ray workers on other machines). ``live``
     (:class:`rig.io.live.LiveOptions`): serve the episodes live as they are simulated.
     """
-    from rig.config import config_from_toml
-    from rig.episode.runner import EpisodeRunner
-
-    from rig.episode.scan_poses import remember_scan_poses
-
-    cfg = config_from_toml(job.config_toml, source="campaign config")
-    remember_scan_poses(cfg.camera, job.scan_poses)
-    runner = EpisodeRunner(cfg, job.object_name, live=live, calibration_seed=job.campaign_seed)
-    schedule = protocol.placement_schedule(job.attempts, job.upright)
+    stream = StreamRunner(job, live)
     history = [{"invalid": None if valid else "x", "success": success} for valid, success in job.history]
     try:
-        yield from _attempts(job, cfg, runner, schedule, history, mcap_dir)
+        for attempt in range(job.start_attempt, job.attempts):
+            record, data = stream.attempt(attempt, protocol.success_ratio(history), mcap_dir)
+            history.append(record)
+            yield record, data
     finally:
-        runner.close()
+        stream.close()
+
+
+class StreamRunner:
+    """The episode runner of one stream (one object of one campaign): its configuration, placement schedule
+    and model, built once. Each attempt depends only on the job, the attempt and the success ratio before it,
+    not on which runner or process ran the stream's earlier attempts (a resumed or a moved stream gives the
+    same episodes)."""
+
+    def __init__(self, job: ObjectJob, live=None):
+        from rig.config import config_from_toml
+        from rig.episode.runner import EpisodeRunner
+        from rig.episode.scan_poses import remember_scan_poses
+
+        self.job = job
+        self.cfg = config_from_toml(job.config_toml, source="campaign config")
+        remember_scan_poses(self.cfg.camera, job.scan_poses)
+        self.runner = EpisodeRunner(self.cfg, job.object_name, live=live, calibration_seed=job.campaign_seed)
+        self.schedule = protocol.placement_schedule(job.attempts, job.upright)
+
+    def attempt(self, attempt: int, ratio: float, mcap_dir: Path | None) -> tuple[dict, bytes | None]:
+        """Attempt ``attempt`` (retries included) at success ratio ``ratio``: its record (JSON values) and, without
+        ``mcap_dir``, its episode file's bytes (with it, the file is written into that campaign directory)."""
+        import tempfile
+
+        from rig.episode.runner import write_episode_file
+        from rig.io.episode_record import jsonable
+        job = self.job
+        ctx = run_attempt(self.runner, self.cfg, job.campaign_seed, job.object_id, attempt, self.schedule[attempt],
+                          ratio)
+        if mcap_dir is not None:          # a local worker: straight into the campaign directory
+            path = mcap_path(mcap_dir, job.object_name, attempt)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_episode_file(path, ctx)
+            data = None
+        else:                             # a Ray task: the bytes go back to the driver, which writes them
+            with tempfile.TemporaryDirectory() as td:
+                path = Path(td) / "episode.mcap"
+                write_episode_file(path, ctx)
+                data = path.read_bytes()
+        return jsonable(ctx.record.to_json()), data
+
+    def close(self) -> None:
+        self.runner.close()
 
 
 def run_attempt(runner, cfg: Config, campaign_seed: int, object_id: int, attempt: int, placement: str,
@@ -251,29 +289,6 @@ def run_attempt(runner, cfg: Config, campaign_seed: int, object_id: int, attempt
     raise AssertionError("unreachable")
 
 
-def _attempts(job, cfg, runner, schedule, history, mcap_dir):
-    import tempfile
-
-    from rig.episode.runner import write_episode_file
-    from rig.io.episode_record import jsonable
-    for attempt in range(job.start_attempt, job.attempts):
-        ctx = run_attempt(runner, cfg, job.campaign_seed, job.object_id, attempt, schedule[attempt],
-                          protocol.success_ratio(history))
-        if mcap_dir is not None:          # a local worker: straight into the campaign directory
-            path = mcap_path(mcap_dir, job.object_name, attempt)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            write_episode_file(path, ctx)
-            data = None
-        else:                             # a Ray task: the bytes go back to the driver, which writes them
-            with tempfile.TemporaryDirectory() as td:
-                path = Path(td) / "episode.mcap"
-                write_episode_file(path, ctx)
-                data = path.read_bytes()
-        record = jsonable(ctx.record.to_json())
-        history.append(record)
-        yield record, data
-
-
 PR_SET_PDEATHSIG = 1
 
 
@@ -288,24 +303,32 @@ def _die_with_parent(parent_pid: int) -> None:
         raise CampaignInterrupted(signal.SIGTERM)
 
 
-def _local_worker(jobs: "mp.Queue", results: "mp.Queue", parent_pid: int, live=None) -> None:
-    """A local worker process: takes streams ((campaign key, campaign directory, job)) until none is left and
-    writes their episode files into their campaign directories; records go back on ``results``."""
+def _local_worker(tasks: "mp.Queue", results: "mp.Queue", parent_pid: int, live=None,
+                  cached: int = 1) -> None:
+    """A local worker process: runs attempts ((stream id, campaign key, campaign directory, job, attempt,
+    success ratio)) until it takes None, and writes their episode files into their campaign directories;
+    records go back on ``results``. It keeps the runners of the ``cached`` streams it ran last."""
     def stop(signum, frame):
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         raise CampaignInterrupted(signum)
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGHUP, stop)
+    runners: dict[int, StreamRunner] = {}     # by stream id, least recently used first
     try:
         _die_with_parent(parent_pid)
+        import rig.episode.runner  # noqa: F401  (the heavy imports, while the parent still checks the campaign)
         while True:
-            try:
-                key, out_dir, job = jobs.get_nowait()
-            except queue.Empty:
+            task = tasks.get()
+            if task is None:         # nothing left
                 return
-            for record, _ in run_object_job(job, Path(out_dir), live):
-                results.put(("record", (key, record)))
+            sid, key, out_dir, job, attempt, ratio = task
+            stream = runners.pop(sid, None) or StreamRunner(job, live)
+            runners[sid] = stream
+            while len(runners) > cached:
+                runners.pop(next(iter(runners))).close()
+            record, _ = stream.attempt(attempt, ratio, Path(out_dir))
+            results.put(("record", (sid, key, record)))
     except KeyboardInterrupt as e:   # stopped by the parent (or Ctrl-C): the episode's temporary file is gone
         results.cancel_join_thread()
         results.put(("stopped", getattr(e, "signal_name", "SIGINT")))
@@ -321,6 +344,9 @@ def _local_worker(jobs: "mp.Queue", results: "mp.Queue", parent_pid: int, live=N
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGHUP, signal.SIG_DFL)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for stream in runners.values():
+            with contextlib.suppress(Exception):
+                stream.close()
 
 
 # ----------------------------------------------------------------------------------------------- the directory
@@ -588,10 +614,15 @@ def run_campaigns(specs: list[CampaignSpec], workers: int = 1, backend: str = "l
         from rig.campaign.ray_backend import connect_ray
         # before anything is written: a bad address or a cluster without our dependencies writes nothing
         versions = connect_ray(ray_address, workers, pip=ray_pip)
-    with stop_on_signals():
+    n_objects = sum(len(s.objects) for s in specs)
+    with stop_on_signals(), contextlib.ExitStack() as stack:
+        pool = None
+        if backend == "local" and workers > 1 and n_objects > 1:
+            # started first: the workers' start-up (imports) overlaps the checks and the scan-pose search below
+            pool = stack.enter_context(LocalPool(min(workers, n_objects), live))
         root_lock, opened = open_campaigns(specs, resume, None if root is None else Path(root))
         try:
-            return _run(opened, workers, backend, ray_address, progress, live, versions)
+            return _run(opened, workers, backend, ray_address, progress, live, versions, pool)
         finally:
             for o in opened:
                 o.lock.release()
@@ -605,7 +636,7 @@ def _remaining(stream: tuple[int, Path, ObjectJob]) -> int:
 
 
 def _run(opened: list[OpenCampaign], workers, backend, ray_address, progress, live=None,
-         versions=None) -> list[dict[str, Any]]:
+         versions=None, pool: "LocalPool | None" = None) -> list[dict[str, Any]]:
     ids = [dict(zip(o.spec.objects, o.spec.object_ids)) for o in opened]
     total = sum(len(o.spec.objects) * o.spec.config.protocol.attempts for o in opened)
     bar = Progress(total, sum(len(o.kept) for o in opened), progress)
@@ -630,12 +661,12 @@ def _run(opened: list[OpenCampaign], workers, backend, ray_address, progress, li
                 if backend == "ray":
                     from rig.campaign.ray_backend import run_ray
                     run_ray(streams, workers, ray_address, journal_record, versions)
-                elif workers <= 1 or len(streams) == 1:
+                elif pool is None:
                     for key, out, job in streams:
                         for record, _ in run_object_job(job, out, live):
                             journal_record(key, record)
                 else:
-                    _run_local_pool(streams, workers, journal_record, live)
+                    pool.run(streams, journal_record)
     finally:
         bar.close()
     summaries = []
@@ -653,26 +684,80 @@ def _run(opened: list[OpenCampaign], workers, backend, ray_address, progress, li
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}
 
 
-def _run_local_pool(streams: list[tuple[int, Path, ObjectJob]], workers: int, journal_record, live=None) -> None:
-    """Run ``streams`` ((campaign key, campaign directory, job), in the order given) on ``workers`` local processes;
-    ``journal_record(key, record)`` for each finished episode."""
-    ctx = mp.get_context("spawn")
-    saved = {k: os.environ.get(k) for k in WORKER_ENV}
-    for k, v in WORKER_ENV.items():
-        os.environ.setdefault(k, v)   # inherited by the spawned workers
-    jq: mp.Queue = ctx.Queue()
-    rq: mp.Queue = ctx.Queue()
-    for key, out, job in streams:
-        jq.put((key, str(out), job))
-    n = min(workers, len(streams))
-    procs = [ctx.Process(target=_local_worker, daemon=True,
-                         args=(jq, rq, os.getpid(), None if live is None else live.for_worker(k)))
-             for k in range(n)]
-    state: dict[str, Any] = {"running": n, "error": None}
-    try:
+#: The most streams a local worker takes turns between (each keeps its runner, about 25 MB, in the worker).
+MAX_ACTIVE_STREAMS = 10
+
+
+@dataclass
+class _Stream:
+    """The parent's state of one stream in a local pool."""
+
+    sid: int
+    key: int
+    out: Path
+    job: ObjectJob
+    next_attempt: int
+    history: list
+    owner: int | None = None     # the worker that ran its last attempt
+    busy: bool = False           # an attempt is running
+    last_run: int = -1           # when its last attempt was handed out (a counter)
+
+    @property
+    def remaining(self) -> int:
+        return self.job.attempts - self.next_attempt
+
+
+def pick_stream(worker: int, streams: list, active: int, steal: bool):
+    """The stream ``worker`` runs next in a local pool, of those waiting (not running, attempts left): a new
+    one while it has fewer than ``active`` unfinished streams, else its own with the most attempts left (the
+    longest waiting on a tie), else a new one; with ``steal`` (and ``active`` > 1), else another worker's with
+    the most attempts left. None: nothing for it now. ``streams``: objects with ``owner`` (the worker that ran
+    the last attempt, None before the first), ``busy``, ``remaining`` and ``last_run``."""
+    ready = [s for s in streams if not s.busy and s.remaining > 0]
+    new = [s for s in ready if s.owner is None]
+    own = sum(1 for s in streams if s.owner == worker and s.remaining > 0)
+    if new and own < active:
+        return new[0]
+    mine = [s for s in ready if s.owner == worker]
+    if mine:
+        return max(mine, key=lambda s: (s.remaining, -s.last_run))
+    if new:
+        return new[0]
+    if steal and active > 1 and ready:
+        return max(ready, key=lambda s: (s.remaining, -s.last_run))
+    return None
+
+
+class LocalPool:
+    """Local worker processes, started before the campaign is checked so that their start-up overlaps it.
+
+    :meth:`run` hands them the streams one attempt at a time. Each stream stays sequential (the 80% rule
+    needs every earlier outcome); the streams are shared out evenly and a worker takes turns between its own
+    (at most ``MAX_ACTIVE_STREAMS``), so that they all advance together; a worker whose streams are done takes
+    over a waiting one of a busy worker. So no worker idles while a stream is waiting, and the workers end
+    together, however the objects' episode costs differ. Where a stream's attempt runs does not change it
+    (:class:`StreamRunner`). With the live view each worker runs one stream at a time to its end (a viewer
+    follows one object). A context manager: leaving it stops every worker still running (a refused
+    campaign, Ctrl-C); none outlives it."""
+
+    def __init__(self, workers: int, live=None):
+        ctx = mp.get_context("spawn")
+        self.live = live is not None
+        self._tasks = [ctx.Queue() for _ in range(workers)]
+        self._results: mp.Queue = ctx.Queue()
+        self.procs = [ctx.Process(target=_local_worker, daemon=True,
+                                  args=(self._tasks[k], self._results, os.getpid(),
+                                        None if live is None else live.for_worker(k), MAX_ACTIVE_STREAMS + 1))
+                      for k in range(workers)]
+        saved = {k: os.environ.get(k) for k in WORKER_ENV}
+        for k, v in WORKER_ENV.items():
+            os.environ.setdefault(k, v)   # inherited by the spawned workers
         try:
-            for p in procs:
+            for p in self.procs:
                 p.start()
+        except BaseException:
+            _end_workers(self.procs)
+            raise
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -680,38 +765,86 @@ def _run_local_pool(streams: list[tuple[int, Path, ObjectJob]], workers: int, jo
                 else:
                     os.environ[k] = v
 
+    def __enter__(self) -> "LocalPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        _end_workers(self.procs)
+
+    def run(self, streams: list[tuple[int, Path, ObjectJob]], journal_record) -> None:
+        """Run ``streams`` ((campaign key, campaign directory, job), started in the order given);
+        ``journal_record(key, record)`` for each finished episode. The first failure stops the pool."""
+        state = [_Stream(sid=i, key=key, out=Path(out), job=job, next_attempt=job.start_attempt,
+                         history=[{"invalid": None if v else "x", "success": ok} for v, ok in job.history])
+                 for i, (key, out, job) in enumerate(streams)]
+        procs, rq = self.procs, self._results
+        active = 1 if self.live else min(MAX_ACTIVE_STREAMS, -(-len(state) // len(procs)))
+        idle = set(range(len(procs)))
+        clock = 0
+        done: set[int] = set()
+        error: list[BaseException] = []
+
+        def dispatch() -> None:
+            # every idle worker first takes its own or a new stream; only then may one take over a stream
+            # another worker is busy beside (a stream whose own worker is idle stays with it)
+            nonlocal clock
+            for steal in (False, True):
+                for w in sorted(idle):
+                    s = pick_stream(w, state, active, steal)
+                    if s is None:
+                        continue
+                    s.busy, s.owner, s.last_run = True, w, clock
+                    clock += 1
+                    idle.discard(w)
+                    self._tasks[w].put((s.sid, s.key, str(s.out), s.job, s.next_attempt,
+                                        protocol.success_ratio(s.history)))
+
         def handle(kind: str, payload) -> None:
             if kind == "record":
-                journal_record(*payload)
+                sid, key, record = payload
+                s = state[sid]
+                s.busy = False
+                s.next_attempt += 1
+                s.history.append(record)
+                idle.add(s.owner)
+                journal_record(key, record)
             elif kind == "oserror":
-                state["error"] = state["error"] or OSError(*payload)
+                error.append(OSError(*payload))
             elif kind == "stopped":
-                state["error"] = state["error"] or RuntimeError(f"a campaign worker was stopped ({payload})")
+                error.append(RuntimeError(f"a campaign worker was stopped ({payload})"))
             elif kind == "error":
-                state["error"] = state["error"] or RuntimeError(f"a campaign worker failed: {payload}")
+                error.append(RuntimeError(f"a campaign worker failed: {payload}"))
             elif kind == "done":
-                state["running"] -= 1
+                done.add(payload)
 
-        while state["running"] and state["error"] is None:   # the first failure stops the pool
-            try:
-                handle(*rq.get(timeout=1.0))
-            except queue.Empty:
-                if not any(p.is_alive() for p in procs):
-                    # a worker died without a word (killed): take what is left, then stop
-                    try:
-                        while True:
-                            handle(*rq.get_nowait())
-                    except queue.Empty:
-                        pass
-                    if state["running"] > 0:
-                        state["error"] = state["error"] or RuntimeError(
-                            f"{state['running']} worker(s) died without finishing (killed?); the journal keeps "
-                            f"every finished episode")
-                    break
-    finally:
-        _end_workers(procs)
-    if state["error"] is not None:
-        raise state["error"]
+        try:
+            dispatch()
+            while not error and any(s.remaining > 0 for s in state):
+                try:
+                    handle(*rq.get(timeout=1.0))
+                except queue.Empty:
+                    dead = [p for p in procs if not p.is_alive() and p.pid not in done]
+                    if dead:
+                        # a worker died without a word (killed): take what is left, then stop
+                        with contextlib.suppress(queue.Empty):
+                            while True:
+                                handle(*rq.get_nowait())
+                        if not error:
+                            error.append(RuntimeError(f"{len(dead)} worker(s) died without finishing (killed?); "
+                                                      f"the journal keeps every finished episode"))
+                    continue
+                dispatch()
+            if not error:              # every stream is done: the workers exit on their own
+                for t in self._tasks:
+                    t.put(None)
+                deadline = time.monotonic() + 5.0
+                with contextlib.suppress(queue.Empty):
+                    while len(done) < len(procs) and time.monotonic() < deadline:
+                        handle(*rq.get(timeout=max(0.01, deadline - time.monotonic())))
+        finally:
+            _end_workers(procs)
+        if error:
+            raise error[0]
 
 
 def _end_workers(procs: list, grace_s: float = 3.0) -> None:
