@@ -237,13 +237,13 @@ def test_camera_info_dict_is_a_ros_camera_info():
 def test_a_render_depends_only_on_the_state_not_on_what_the_camera_saw_before(can_runner):
     """A fresh camera (a resumed campaign, a stream moved to another worker) sees exactly what a camera that
     rendered another view first sees."""
-    rig = can_runner.rig
-    scene, cfg = rig.scene, rig.config.camera
+    the_rig = can_runner.rig
+    scene, cfg = the_rig.scene, the_rig.config.camera
     seen, fresh = DepthCamera(scene.model, "wrist_camera", cfg), DepthCamera(scene.model, "wrist_camera", cfg)
     try:
-        scene.reset(rig.scan_poses[0].q)
+        scene.reset(the_rig.scan_poses[0].q)
         seen.render(scene.data)
-        scene.reset(rig.scan_poses[1].q)
+        scene.reset(the_rig.scan_poses[1].q)
         rgb, depth = seen.render(scene.data)
         rgb_f, depth_f = fresh.render(scene.data)
         assert np.count_nonzero(depth > 0) > 1000 and rgb.std() > 10     # a real image

@@ -122,7 +122,8 @@ class ClearanceChecker:
     def _clear_at(self, q6: np.ndarray) -> bool:
         m, d = self.model, self.data
         d.qpos[self.arm_qpos_adr] = q6
-        mujoco.mj_fwdPosition(m, d)
+        mujoco.mj_kinematics(m, d)     # poses, then contacts: nothing else of mj_fwdPosition is read
+        mujoco.mj_collision(m, d)
         for i in range(d.ncon):        # every contact is nearer than the margin (the model's geom margins)
             c = d.contact[i]
             g1, g2 = c.geom1, c.geom2

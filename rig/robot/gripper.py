@@ -177,28 +177,31 @@ class Gripper:
 
     def pad_forces_n(self, body_id: int | None = None) -> tuple[float, float]:
         """Contact normal force (N) on ``left_pad`` and ``right_pad``, from ``mj_contactForce``; with
-        ``body_id``, only contacts with geoms of that body."""
+        ``body_id``, only contacts with geoms of that body. (With elliptic cones a contact's normal force is its
+        first constraint force, read for all pad contacts at once; the same numbers, summed in the same order.)"""
         m, d = self.scene.model, self.scene.data
-        left = right = 0.0
-        f = self._force
         n = d.ncon
         if n == 0:
             return 0.0, 0.0
         geom1, geom2 = d.contact.geom1[:n], d.contact.geom2[:n]
         L, R = self._left, self._right
-        for i in np.flatnonzero((geom1 == L) | (geom1 == R) | (geom2 == L) | (geom2 == R)):
-            g1, g2 = int(geom1[i]), int(geom2[i])
-            if g1 in (self._left, self._right):
-                pad, other = g1, g2
-            elif g2 in (self._left, self._right):
-                pad, other = g2, g1
-            else:
-                continue
-            if body_id is not None and int(m.geom_bodyid[other]) != body_id:
-                continue
-            mujoco.mj_contactForce(m, d, int(i), f)
-            if pad == self._left:
-                left += float(f[0])
-            else:
-                right += float(f[0])
-        return left, right
+        on1 = (geom1 == L) | (geom1 == R)
+        on2 = (geom2 == L) | (geom2 == R)
+        idx = np.flatnonzero(on1 | on2)
+        if idx.size == 0:
+            return 0.0, 0.0
+        pad = np.where(on1[idx], geom1[idx], geom2[idx])
+        other = np.where(on1[idx], geom2[idx], geom1[idx])
+        if body_id is not None:
+            keep = m.geom_bodyid[other] == body_id
+            idx, pad = idx[keep], pad[keep]
+        if m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
+            adr = d.contact.efc_address[idx]
+            fn = np.where(adr >= 0, d.efc_force[np.maximum(adr, 0)], 0.0)
+        else:
+            f = self._force
+            fn = np.zeros(idx.size)
+            for k, i in enumerate(idx):
+                mujoco.mj_contactForce(m, d, int(i), f)
+                fn[k] = f[0]
+        return float(sum(fn[pad == L].tolist())), float(sum(fn[pad == R].tolist()))

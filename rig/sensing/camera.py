@@ -444,8 +444,9 @@ class DepthCamera:
     buffer is linearised to z-depth in metres. The scene is updated twice before it: one ``mjv_updateScene``
     leaves float32 traces (one ulp of depth, one level of colour) of the scene it updated before, so a
     render would depend on what the camera saw last (a resumed or moved campaign stream would then differ
-    from an uninterrupted one); the second update of the same state gives the same scene whatever came before. Only geoms in ``visible_groups``
-    are seen (visual geoms; collision-only hulls live in group 3); sites, frames and the skybox are hidden.
+    from an uninterrupted one); the second update of the same state gives the same scene whatever came
+    before. Only geoms in ``visible_groups`` are seen (visual geoms; collision-only hulls live in group 3);
+    sites, frames and the skybox are hidden.
 
     With ``cfg.depth_backend == "raycast"`` depth comes from ``mj_multiRay`` instead (GL-free, the same
     z-depth; ``exclude_body`` may name one body whose geoms the rays ignore). RGB needs GL: ``capture(...,
