@@ -16,7 +16,7 @@ import pytest
 
 from rig.campaign.journal import read_journal
 from rig.campaign.check import check_campaign
-from rig.campaign.runner import pick_stream
+from rig.campaign.runner import active_streams, pick_stream
 from conftest import ROOT, children, collect, collect_process, comparable
 
 OBJECTS = "diced_tomatoes_can,salt"
@@ -123,6 +123,9 @@ def test_the_pool_keeps_the_streams_level_so_the_workers_end_together():
     assert _makespan(costs, 75, 2, active=1, steal=False) >= sum(costs) * 75 / 2 + 5.0
     # more workers than streams: the extra workers wait, no stream runs twice at once
     assert _makespan([0.3, 0.4], 5, 4, active=1, steal=True) == pytest.approx(2.0)
+    # the pool's share: even, at most 10, and no more runners than half the free memory holds
+    assert active_streams(4, 2, None) == 2 and active_streams(20, 2, 24_000) == 10
+    assert active_streams(1340, 64, 64_000) == 5 and active_streams(20, 2, 300) == 1
 
 
 def test_streams_that_move_between_workers_give_the_same_episodes(tmp_path):

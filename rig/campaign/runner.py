@@ -684,8 +684,30 @@ def _run(opened: list[OpenCampaign], workers, backend, ray_address, progress, li
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "LP_NUM_THREADS": "1"}
 
 
-#: The most streams a local worker takes turns between (each keeps its runner, about 25 MB, in the worker).
+#: The most streams a local worker takes turns between; each keeps its runner in the worker (model, planning
+#: model, camera and GL context: about 70 MB once it has run an episode), within half the memory available.
 MAX_ACTIVE_STREAMS = 10
+RUNNER_MB = 75
+
+
+def _available_mb() -> float | None:
+    """The memory available to new processes (``MemAvailable``, Linux), MB; None where it cannot be read."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def active_streams(n_streams: int, workers: int, available_mb: float | None) -> int:
+    """How many streams each local worker takes turns between: its even share, at most
+    ``MAX_ACTIVE_STREAMS``, and no more runners (one spare) than half of ``available_mb`` holds."""
+    share = min(MAX_ACTIVE_STREAMS, -(-n_streams // max(workers, 1)))
+    if available_mb is not None:
+        share = min(share, int(0.5 * available_mb / (workers * RUNNER_MB)) - 1)
+    return max(1, share)
 
 
 @dataclass
@@ -733,12 +755,12 @@ class LocalPool:
 
     :meth:`run` hands them the streams one attempt at a time. Each stream stays sequential (the 80% rule
     needs every earlier outcome); the streams are shared out evenly and a worker takes turns between its own
-    (at most ``MAX_ACTIVE_STREAMS``), so that they all advance together; a worker whose streams are done takes
-    over a waiting one of a busy worker. So no worker idles while a stream is waiting, and the workers end
-    together, however the objects' episode costs differ. Where a stream's attempt runs does not change it
-    (:class:`StreamRunner`). With the live view each worker runs one stream at a time to its end (a viewer
-    follows one object). A context manager: leaving it stops every worker still running (a refused
-    campaign, Ctrl-C); none outlives it."""
+    (at most ``MAX_ACTIVE_STREAMS``, within the memory: :func:`active_streams`), so that they all advance
+    together; a worker whose streams are done takes over a waiting one of a busy worker. So no worker idles
+    while a stream is waiting, and the workers end together, however the objects' episode costs differ.
+    Where a stream's attempt runs does not change it (:class:`StreamRunner`). With the live view each worker
+    runs one stream at a time to its end (a viewer follows one object). A context manager: leaving it stops
+    every worker still running (a refused campaign, Ctrl-C); none outlives it."""
 
     def __init__(self, workers: int, live=None):
         ctx = mp.get_context("spawn")
@@ -778,7 +800,7 @@ class LocalPool:
                          history=[{"invalid": None if v else "x", "success": ok} for v, ok in job.history])
                  for i, (key, out, job) in enumerate(streams)]
         procs, rq = self.procs, self._results
-        active = 1 if self.live else min(MAX_ACTIVE_STREAMS, -(-len(state) // len(procs)))
+        active = 1 if self.live else active_streams(len(state), len(procs), _available_mb())
         idle = set(range(len(procs)))
         clock = 0
         done: set[int] = set()
