@@ -6,14 +6,16 @@ Each episode is one attempt of the protocol with the predictor in place of the c
   attempt's scan pose and returns the scan: the RGB and depth images, the preprocessed object cloud with its
   normals (1024 points, ``base_link``), and the camera pose.
 - ``step(action)`` executes the grasp ``action`` = ``[x, y, z, qx, qy, qz, qw]`` (``base_link``, metres,
-  quaternion x y z w, the grasp frame of CONTRACT: +x approach, z closing) exactly as ``collect.py trial
+  quaternion x y z w, the episode files' grasp frame: +x approach, z closing) exactly as ``collect.py trial
   --grasp`` does, and ends the episode. Reward: 1.0 when the grasp succeeded and survived the stability test,
   0.5 when it succeeded but was not stable, 0.0 otherwise (also when the grasp is infeasible or the episode
   invalid). The full episode record is ``env.last_record``.
 
-The scan returned by ``reset`` is the one the executed episode sees: both come from the same episode seed
-(attempt ``k`` of object ``o`` with campaign seed ``s`` uses ``rig.protocol.episode_seed(s, o, k)``), and the
-rig re-simulates the placement and the scan from that seed when the grasp is executed.
+The scan returned by ``reset`` is the one the executed episode sees: ``step`` goes on from the simulation as
+the scan left it (``EpisodeRunner.continue_with_grasp``), which is the episode a run of the same seed with that
+grasp gives (attempt ``k`` of object ``o`` with campaign seed ``s`` uses ``rig.protocol.episode_seed(s, o, k)``);
+if another episode has run on ``env.runner`` in between, it simulates the placement and the scan again from
+the seed.
 
 ``env.physics`` is the rig's live simulation as a ``dm_control.mujoco.Physics`` (the same ``MjModel`` and
 ``MjData``, not a copy), so dm_control's tooling works on it: named indexing (``physics.named.data.xpos``),
@@ -53,6 +55,7 @@ class GraspEnv(dm_env.Environment):
         self._schedule = protocol.placement_schedule(p.attempts, p.upright)
         self._attempt = -1
         self._current: dict | None = None
+        self._observed = None
         self.last_record: dict | None = None
         self._physics = None
 
@@ -99,12 +102,13 @@ class GraspEnv(dm_env.Environment):
             self._attempt += 1
             args = self._episode_args()
             try:
-                obs = self.runner.observe(**args)
+                obs = self.runner.observe(attempt=self._attempt, **args)
             except EpisodeInvalid:
                 continue
             if len(obs["processed"].points) == 0:
                 continue
             self._current = args
+            self._observed = self.runner.last_context   # the scan's episode, continued by step()
             return dm_env.restart(self._observation(obs))
         raise RuntimeError("100 attempts in a row gave no usable scan")
 
@@ -116,7 +120,12 @@ class GraspEnv(dm_env.Environment):
         if not np.all(np.isfinite(a)) or not 0.9 <= n <= 1.1:
             raise InputError(f"grasp action {a.tolist()}: expected finite x y z qx qy qz qw with a unit quaternion")
         T = T_from_pos_quat_xyzw(a[:3], a[3:] / n)
-        rec = self.runner.run(attempt=self._attempt, success_ratio_before=0.0, grasp_world_T=T, **self._current)
+        if self.runner.last_context is self._observed:
+            # on from the scan as it stands: the same episode as a run with this grasp, place and scan not again
+            rec = self.runner.continue_with_grasp(self._observed, T)
+        else:                  # another episode ran on the runner since (a direct use of env.runner)
+            rec = self.runner.run(attempt=self._attempt, success_ratio_before=0.0, grasp_world_T=T, **self._current)
+        self._observed = None
         self.last_record = rec
         self._current = None
         reward = 1.0 if rec["stable"] else 0.5 if rec["success"] else 0.0

@@ -60,6 +60,35 @@ def test_same_seed_same_scan():
         b.close()
 
 
+def test_a_step_goes_on_from_the_scan_and_is_the_episode_a_run_with_that_grasp_gives():
+    from rig.episode.runner import EpisodeRunner
+    from rig.errors import InputError
+    from rig.frames import T_from_pos_quat_xyzw
+    env = GraspEnv("salt", seed=4)
+    runner = EpisodeRunner(env.config, "salt", record_streams=False, calibration_seed=4)
+    try:
+        for _ in range(2):
+            ts = env.reset()
+            observed = env.runner.last_context
+            scanned = observed.results["scan"]
+            action = top_down_from_cloud(ts.observation)
+            env.step(action)
+            # the step went on from the scan: the same context, its scan not taken again
+            assert env.runner.last_context is observed and observed.results["scan"] is scanned
+            assert set(observed.results) >= {"place", "scan", "candidates", "approach"}
+            again = runner.run(attempt=env._attempt, success_ratio_before=0.0, placement=observed.spec.placement,
+                               scan_index=observed.spec.scan_index, seed=observed.spec.seed,
+                               grasp_world_T=T_from_pos_quat_xyzw(action[:3], action[3:]))
+            got = {k: v for k, v in env.last_record.items() if k != "wall_time_s"}
+            assert got == {k: v for k, v in again.items() if k != "wall_time_s"}
+        # a context that is not the runner's last observed scan is refused
+        with pytest.raises(InputError, match="continue_with_grasp"):
+            env.runner.continue_with_grasp(observed, T_from_pos_quat_xyzw(action[:3], action[3:]))
+    finally:
+        env.close()
+        runner.close()
+
+
 def test_a_malformed_action_is_refused(env):
     from rig.errors import InputError
     env.reset()

@@ -16,6 +16,8 @@ degenerate cloud), so one bad episode never stops a campaign.
 
 from __future__ import annotations
 
+import dataclasses
+
 import time
 from pathlib import Path
 from typing import Any
@@ -112,28 +114,39 @@ class EpisodeRunner:
                                                 live=self.live if record_streams else None))
 
     def run_episode(self, spec: EpisodeSpec, mcap_path: Path | None = None, phases: tuple | None = None,
-                    record_streams: bool | None = None) -> EpisodeContext:
+                    record_streams: bool | None = None, continue_from: EpisodeContext | None = None
+                    ) -> EpisodeContext:
         """Run one episode (all the runner's phases, or ``phases``); returns its finished context, whose
-        ``record`` is the episode record. Writes the episode file when ``mcap_path`` is given."""
-        force = self._check(spec)
-        streams = self.record_streams if record_streams is None else record_streams
+        ``record`` is the episode record. Writes the episode file when ``mcap_path`` is given.
+
+        ``continue_from``: the context of this runner's last episode, stopped early (``phases``), to go on
+        from where its simulation stands with the phases it has not run yet, under ``spec`` (the same episode
+        with a given grasp: :meth:`continue_with_grasp`); its ``wall_time_s`` then counts the rest only."""
         wall0 = time.perf_counter()
         sc = self.rig.scene
-        self.rig.reset()
-        sc.physics_wall_s = 0.0
-        ctx = self._new_context(spec, force, streams)
+        if continue_from is None:
+            force = self._check(spec)
+            streams = self.record_streams if record_streams is None else record_streams
+            self.rig.reset()
+            sc.physics_wall_s = 0.0
+            ctx = self._new_context(spec, force, streams)
+        else:
+            ctx = continue_from
+            ctx.spec = spec
         rec, recorder = ctx.record, ctx.recorder
         timings: dict[str, dict[str, float]] = {}
         live = recorder.live
         sc.step_hooks.append(recorder.on_step)
-        if live is not None:
-            live.start(ctx)
-        if recorder.enabled:
-            recorder.sample_tf(sc)
-            recorder.record(sc.data.time, rec)
+        if continue_from is None:
+            if live is not None:
+                live.start(ctx)
+            if recorder.enabled:
+                recorder.sample_tf(sc)
+                recorder.record(sc.data.time, rec)
         mark = [time.perf_counter(), sc.data.time, sc.physics_wall_s]
+        todo = [p for p in (self.phases if phases is None else phases) if p.NAME not in ctx.results]
         try:
-            for phase in (self.phases if phases is None else phases):
+            for phase in todo:
                 try:
                     result = phase.run(ctx)
                 finally:
@@ -184,14 +197,16 @@ class EpisodeRunner:
         spec = EpisodeSpec(**spec_fields) if spec is None else spec
         return self.run_episode(spec, mcap_path).record.to_json()
 
-    def observe(self, *, placement: str, scan_index: int, seed: int) -> dict[str, Any]:
+    def observe(self, *, placement: str, scan_index: int, seed: int, attempt: int = 0) -> dict[str, Any]:
         """The episode's scan without executing anything: place, move to the scan pose, capture, preprocess.
 
         Returns ``{"capture", "cloud", "processed", "world_T_object"}``. An episode run later with the same
         seed, placement and scan index sees exactly this scan (every draw comes from the seed), so a predictor
-        can look at it, choose a grasp and have it executed with ``run(..., grasp_world_T=...)``.
+        can look at it, choose a grasp and have it executed with ``run(..., grasp_world_T=...)``, or, cheaper,
+        with :meth:`continue_with_grasp` on ``last_context``, from the simulation as this scan left it.
+        ``attempt`` numbers the episode (its record and id).
         """
-        spec = EpisodeSpec(attempt=0, placement=placement, scan_index=scan_index, seed=seed,
+        spec = EpisodeSpec(attempt=attempt, placement=placement, scan_index=scan_index, seed=seed,
                            success_ratio_before=0.0)
         ctx = self.run_episode(spec, phases=protocol_phases.OBSERVE, record_streams=False)
         if ctx.record.invalid is not None:
@@ -200,6 +215,16 @@ class EpisodeRunner:
         return {"capture": scan.capture, "cloud": scan.cloud, "processed": scan.processed,
                 "world_T_optical": scan.world_T_optical,
                 "world_T_object": T_from_pose_dict(ctx.record.object_pose)}
+
+    def continue_with_grasp(self, ctx: EpisodeContext, grasp_world_T: np.ndarray) -> dict[str, Any]:
+        """Finish the episode :meth:`observe` stopped after its scan (``ctx``: this runner's last context) with the
+        grasp ``grasp_world_T`` (4x4, tcp frame, base_link), from the simulation as the scan left it: the
+        record that :meth:`run` with that grasp gives, without simulating the placement and the scan again.
+        InputError when another episode has run on this runner since."""
+        if ctx is not self.last_context or set(ctx.results) != {p.NAME for p in protocol_phases.OBSERVE}:
+            raise InputError("continue_with_grasp: not the scan of this runner's last episode (observe() again)")
+        spec = dataclasses.replace(ctx.spec, grasp_world_T=np.asarray(grasp_world_T, float), grasp_object_T=None)
+        return self.run_episode(spec, continue_from=ctx).record.to_json()
 
     def preview_placement(self, seed: int, placement: str, scan_index: int = 0) -> np.ndarray:
         """The resting pose ``world_T_object`` that episode ``seed`` (scanned from ``scan_index``) will place the
