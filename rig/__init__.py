@@ -2,7 +2,7 @@
 
 import os as _os
 
-# Headless by default (CONTRACT): render through EGL unless the user chose a GL backend or has a display.
+# Headless by default: render through EGL unless the user chose a GL backend or has a display.
 if "MUJOCO_GL" not in _os.environ and not (_os.environ.get("DISPLAY") or _os.environ.get("WAYLAND_DISPLAY")):
     _os.environ["MUJOCO_GL"] = "egl"
 if _os.environ.get("MUJOCO_GL") == "egl":

@@ -1,4 +1,4 @@
-"""Command line: argparse and dispatch only (CONTRACT "Command line").
+"""Command line: argparse and dispatch only (the command line the README documents).
 
 Exit codes: 0 done; 2 bad input (the last line on stderr is ``error: ...`` naming the offending value, no
 traceback, nothing half-written); 1 anything else. An interrupted run (Ctrl-C, SIGTERM, SIGHUP, a worker killed,
@@ -95,7 +95,7 @@ def _live_options(a, ports: int = 1):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    # argparse exits 2 with ``collect.py: error: ...`` on bad arguments, as CONTRACT allows
+    # argparse exits 2 with ``collect.py: error: ...`` on bad arguments, the usage-error exit status of every command
     p = argparse.ArgumentParser(prog="collect.py", description="The simulated Supermarket-6DoF collection rig "
                 "(UR5 + Robotiq 2F-85 + wrist D435 in MuJoCo).")
     sub = p.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")

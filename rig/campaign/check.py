@@ -2,7 +2,7 @@
 
 Reads only the campaign's files (``config.toml``, ``episodes.jsonl``, ``episodes/``) and refuses a campaign whose
 run is still going (its lock is held, :mod:`rig.campaign.lock`). Each rule broken gives one line naming the
-episode (or the journal line) and the rule. The rules (facts §1, CONTRACT):
+episode (or the journal line) and the rule. The rules (facts §1 and the campaign layout):
 - every journal line is one well-formed episode record (:meth:`rig.episode.record.EpisodeRecord.from_json`:
   the contract's keys, every field's type);
 - every object of the campaign has attempts 0..N-1, each exactly once, and the configured numbers of upright

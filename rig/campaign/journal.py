@@ -1,6 +1,6 @@
 """The campaign directory's files: the configuration, the journal, the episode paths, the summary.
 
-Layout (CONTRACT):
+Layout (a fixed interface):
 - ``config.toml``: the resolved configuration plus a ``[campaign]`` table (seed, objects); written first.
 - ``episodes/<object>/<attempt:03d>.mcap``: one whole MCAP per finished episode (written atomically).
 - ``episodes.jsonl``: the journal, one episode record per line, flushed and fsynced before the next episode

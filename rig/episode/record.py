@@ -2,7 +2,7 @@
 
 :class:`EpisodeRecord` is what one attempt of the protocol produced. It is written as one line of the
 campaign journal (``episodes.jsonl``), printed by ``collect.py trial``, published on ``/episode/result`` and
-stored as the ``episode`` metadata record of the episode's MCAP file (CONTRACT, "Episode record"). From the
+stored as the ``episode`` metadata record of the episode's MCAP file (a fixed interface). From the
 dataclass come: the JSON form (:meth:`EpisodeRecord.to_json`, keys in field order), the keys the contract
 requires (:data:`CONTRACT_KEYS`, read by ``check``), the field types of the JSON schema on ``/episode/result``
 (:func:`json_schema`) and the parsing of a journal line with its types checked (:meth:`EpisodeRecord.from_json`).
@@ -38,7 +38,7 @@ def start_ns_for(object_id: int, attempt: int) -> int:
 
 def _f(kind: str, contract: bool = True, omit_none: bool = False, doc: str = "") -> Any:
     """A record field: its JSON kind (string, integer, number, boolean, pose, or retries: a list of
-    ``{retry, seed, invalid}``), whether CONTRACT requires it, and whether it is left out of the JSON while
+    ``{retry, seed, invalid}``), whether every record must have it, and whether it is left out of the JSON while
     unset (a value only some phases produce)."""
     return field(default=None, metadata={"kind": kind, "contract": contract, "omit_none": omit_none, "doc": doc})
 

@@ -3,7 +3,7 @@ as it stands after each phase.
 
 The recorder is a step hook of the scene: motions step in chunks of at most :data:`MAX_CHUNK_S`, and a sample
 is taken whenever the next chunk could overrun the period, so every ``/tf`` interval stays within
-``1 / TF_RATE_HZ`` (CONTRACT). The runner adds a sample at the end of each phase (:meth:`Recorder.sample_if_new`),
+``1 / TF_RATE_HZ``. The runner adds a sample at the end of each phase (:meth:`Recorder.sample_if_new`),
 so the scan's images and the selected grasp have the exact poses of their time on ``/tf``. Disabled
 (``enabled=False``), it records only the phase log.
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-TF_RATE_HZ = 30.0        # /tf sampling (CONTRACT: >= 30 Hz of sim time)
+TF_RATE_HZ = 30.0        # /tf sampling (at least 30 Hz of sim time)
 MAX_CHUNK_S = 0.010      # the longest run of physics steps between step hooks (gripper, settling: 10 ms)
 
 

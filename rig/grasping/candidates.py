@@ -67,7 +67,7 @@ The procedure is the one of Gualtieri et al. 2016 (GPD; facts §6), all numbers 
    origins in the same ``voxel_m`` cell and approach / closing directions within the same 0.05 grid cell), the
    best ``n_candidates`` kept, never padded: ``n_found`` says how many there are.
 
-Grasp frame (facts §2, CONTRACT ``tcp``): rotation columns ``+x`` = approach ``a`` (from the hand into the
+Grasp frame (facts §2; the episode files' ``tcp``): rotation columns ``+x`` = approach ``a`` (from the hand into the
 object), ``y = c x a`` (hand thickness axis), ``z = c`` (closing direction); origin ``tcp_behind_tips_m``
 (25 mm) behind the fingertips along ``-a``, midway between the fingers, in the middle of the hand's thickness.
 Poses are ``world_T_grasp`` (4x4, ``base_link``, metres).

@@ -1,4 +1,4 @@
-"""The episode record in an episode file (CONTRACT, "Episode record"; its fields are defined once, in
+"""The episode record in an episode file (its fields are defined once, in
 :mod:`rig.episode.record`): ``/episode/result`` carries it as JSON with :data:`RESULT_JSON_SCHEMA`, the
 metadata record ``episode`` as strings (:func:`metadata_strings`, read back by :func:`decode_metadata_value`).
 Poses in the record are ``{"position": [x, y, z] (metres, base_link), "orientation": [x, y, z, w]}`` (ROS

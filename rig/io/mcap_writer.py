@@ -1,8 +1,8 @@
 """Episode MCAP files: one file per grasp attempt, readable in Foxglove.
 
 The writer takes what the episode recorded (:class:`EpisodeStreams`) and the compiled MuJoCo model and
-writes one MCAP file with the Foxglove protobuf schemas of ``foxglove-sdk`` (CONTRACT, "MCAP episode
-file"): zstd chunks, CRCs on every chunk, the data section, the summary and the attachment. The messages are
+writes one MCAP file with the Foxglove protobuf schemas of ``foxglove-sdk`` (a fixed
+interface): zstd chunks, CRCs on every chunk, the data section, the summary and the attachment. The messages are
 those of :mod:`rig.io.episode_messages` (the live stream sends the same), in time order; the names in the file
 (topics, schemas, frames, metadata record, attachment) are in :mod:`rig.io.topics`, the frame tree (``/tf``,
 ``/tf_static``) is :mod:`rig.io.transforms`.

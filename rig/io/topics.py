@@ -1,4 +1,4 @@
-"""The names inside an episode MCAP file (CONTRACT, "MCAP episode file"): one source for the writer, the reader,
+"""The names inside an episode MCAP file (a fixed interface): one source for the writer, the reader,
 ``collect.py check`` and the viewer layout's test.
 
 Frames:

@@ -1,6 +1,6 @@
 """The simulated rig: UR5 + FT-300 + Robotiq 2F-85 + wrist D435 on a table, composed with ``mujoco.MjSpec``.
 
-Frames (CONTRACT): world = the robot's ROS ``base_link`` (z up); the table top is the plane z = 0; the arm base
+Frames (see the README): world = the robot's ROS ``base_link`` (z up); the table top is the plane z = 0; the arm base
 stands on the table at the origin; the workspace is x in [-0.7, -0.3], y in [-0.25, 0.25] (facts §2). Named
 handles are collected once in :class:`Scene`; the model is built once and reset per episode (facts §7).
 

@@ -1,6 +1,6 @@
 """The Supermarket object set: catalogue, shape recipes, collision hulls, mesh import, loading, attaching.
 
-Object frame (CONTRACT): origin at the centre of the bottom face of the object's upright bounding box, z up
+Object frame (see the README): origin at the centre of the bottom face of the object's upright bounding box, z up
 along its height, x along its longest horizontal extent. All vertices here are in that frame, metres.
 
 The catalogue is ``objects/catalog.toml`` (the 20 objects of the real dataset, facts §2) plus

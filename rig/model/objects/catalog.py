@@ -32,7 +32,7 @@ IMPORTED_FILE = "imported.toml"
 
 NAME_RE = re.compile(r"^[a-z][a-z0-9_]{0,63}$")
 RESERVED_NAMES = frozenset({"all"})
-# where an object's shape and mass come from, as `objects list` reports it (CONTRACT): "measured" is kept for
+# where an object's shape and mass come from, as `objects list` reports it: "measured" is kept for
 # a catalogue entry measured in full; every generated object is "estimated" (its height alone is published)
 SOURCES = ("measured", "estimated", "imported")
 # where one dimension comes from: "published" (the dataset repository's configuration, facts §2), "photo"

@@ -1,6 +1,6 @@
 """One object's folder ``objects/<name>/`` on disk: its three files, their encodings, writing it whole.
 
-- ``visual.ply`` (:data:`VISUAL_FILE`): the visual mesh in the object frame (CONTRACT), binary PLY, float32
+- ``visual.ply`` (:data:`VISUAL_FILE`): the visual mesh in the object frame, binary PLY, float32
   vertices in metres, per-face colours of its parts (:func:`rig.model.objects.meshio.ply_bytes`), watertight;
 - ``hulls.npz`` (:data:`HULLS_FILE`): the convex collision hulls, ``vertices_XX`` (float32, metres) and
   ``faces_XX`` (int32) for hull ``XX`` (:func:`hulls_npz_bytes`, :func:`read_hulls`);

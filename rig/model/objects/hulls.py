@@ -6,7 +6,7 @@
 - :func:`hull_fit_mm` measures how far the hulls stand out of the visual surface (and how much of the
   surface they miss).
 
-Vertices in the object frame (CONTRACT), metres, except where a name says ``_mm``.
+Vertices in the object frame, metres, except where a name says ``_mm``.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ hulls (:mod:`rig.model.objects.hulls`):
   (:class:`rig.errors.InputError` naming the file and the reason);
 - :func:`repair_mesh` merges duplicate vertices, drops degenerate and duplicate faces, fills small holes,
   makes the winding consistent with outward normals, and refuses what is still not a closed solid;
-- :func:`to_object_frame` puts a mesh into the object frame of CONTRACT (origin at the bottom centre of
+- :func:`to_object_frame` puts a mesh into the object frame (origin at the bottom centre of
   the upright bounding box, z up along the height, x along the longest horizontal extent);
 - :func:`ply_bytes` and :func:`read_ply` write and read the binary PLY of a visual mesh (``visual.ply``).
 

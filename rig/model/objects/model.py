@@ -1,7 +1,7 @@
 """The object as the simulation uses it: :class:`ObjectModel`, its mass properties, and its MuJoCo body.
 
 - :class:`ObjectModel`: visual mesh (with colour parts), convex collision hulls, mass, centre of mass and
-  inertia, friction; vertices in the object frame (CONTRACT: origin at the centre of the bottom face of the
+  inertia, friction; vertices in the object frame (origin at the centre of the bottom face of the
   upright bounding box, z up along the height, x along the longest horizontal extent), metres;
 - :func:`mass_properties`: centre of mass and inertia of a solid mesh of uniform density;
 - :func:`box_object`: a solid box with one exact hull, for tests and the scene's own checks;

@@ -5,7 +5,7 @@ for a tilted neck, tilted) cross-sections tagged with colour parts (body, cap, r
 a handle loop, a tube stitched into two patches of its wall (:class:`~rig.model.objects.loft.HandleLoft`).
 Bodies can follow a front-view profile measured on a product photo (``profile_m``: knots of width, or of back
 and front edges, against height; the depth estimated). :func:`generate_shape` runs the recipe of an entry and
-puts the mesh into the object frame (CONTRACT) at the catalogued height, turned over when the shape says
+puts the mesh into the object frame at the catalogued height, turned over when the shape says
 ``inverted`` (a bottle standing on its cap). Pure geometry: no randomness, no files. Lengths in metres (the
 ``_m`` keys of the table), angles in degrees where a key says ``_deg``; :data:`SHAPE_KEYS` lists each recipe's
 keys, and ``objects/catalog.toml`` gives every dimension's source (facts §2).
