@@ -303,6 +303,20 @@ def _die_with_parent(parent_pid: int) -> None:
         raise CampaignInterrupted(signal.SIGTERM)
 
 
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+
+
+def _report(results: "mp.Queue", item) -> None:
+    """Put ``item`` on the results queue with the stop signals held back until it is in: a Ctrl-C handled
+    inside ``put`` would leave the queue's lock taken, and the worker's last report would then wait for it
+    until the parent killed it."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        results.put(item)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
 def _local_worker(tasks: "mp.Queue", results: "mp.Queue", parent_pid: int, live=None,
                   cached: int = 1) -> None:
     """A local worker process: runs attempts ((stream id, campaign key, campaign directory, job, attempt,
@@ -328,18 +342,18 @@ def _local_worker(tasks: "mp.Queue", results: "mp.Queue", parent_pid: int, live=
             while len(runners) > cached:
                 runners.pop(next(iter(runners))).close()
             record, _ = stream.attempt(attempt, ratio, Path(out_dir))
-            results.put(("record", (sid, key, record)))
+            _report(results, ("record", (sid, key, record)))
     except KeyboardInterrupt as e:   # stopped by the parent (or Ctrl-C): the episode's temporary file is gone
         results.cancel_join_thread()
-        results.put(("stopped", getattr(e, "signal_name", "SIGINT")))
+        _report(results, ("stopped", getattr(e, "signal_name", "SIGINT")))
         os._exit(1)                  # at once: nothing of this process is left to save
     except OSError as e:             # a full disk, a permission: the parent reports it as an OSError
-        results.put(("oserror", (e.errno, e.strerror, e.filename)))
+        _report(results, ("oserror", (e.errno, e.strerror, e.filename)))
     except BaseException as e:       # report and stop; the parent turns it into exit 1
         import traceback
-        results.put(("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}"))
+        _report(results, ("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}"))
     finally:
-        results.put(("done", os.getpid()))
+        _report(results, ("done", os.getpid()))
         # nothing left to clean up: the parent's SIGTERM may end this process at once, even in its atexit
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
         signal.signal(signal.SIGHUP, signal.SIG_DFL)
