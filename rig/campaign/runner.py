@@ -207,6 +207,10 @@ class ObjectJob:
     history: tuple  # ((valid, success), ...) of the attempts already journalled, in order
     scan_poses: tuple = ()  # the campaign's scan poses, found once by the parent (empty: the worker searches)
 
+    def earlier_outcomes(self) -> list[dict]:
+        """The journalled attempts as the records :func:`rig.campaign.protocol.success_ratio` reads."""
+        return [{"invalid": None if valid else "x", "success": success} for valid, success in self.history]
+
 
 def run_object_job(job: ObjectJob, mcap_dir: Path | None, live=None) -> Iterator[tuple[dict, bytes | None]]:
     """Run one object's remaining attempts in order; yield (record, mcap bytes or None if written to disk).
@@ -216,7 +220,7 @@ def run_object_job(job: ObjectJob, mcap_dir: Path | None, live=None) -> Iterator
     (:class:`rig.io.live.LiveOptions`): serve the episodes live as they are simulated.
     """
     stream = StreamRunner(job, live)
-    history = [{"invalid": None if valid else "x", "success": success} for valid, success in job.history]
+    history = job.earlier_outcomes()
     try:
         for attempt in range(job.start_attempt, job.attempts):
             record, data = stream.attempt(attempt, protocol.success_ratio(history), mcap_dir)
@@ -811,7 +815,7 @@ class LocalPool:
         """Run ``streams`` ((campaign key, campaign directory, job), started in the order given);
         ``journal_record(key, record)`` for each finished episode. The first failure stops the pool."""
         state = [_Stream(sid=i, key=key, out=Path(out), job=job, next_attempt=job.start_attempt,
-                         history=[{"invalid": None if v else "x", "success": ok} for v, ok in job.history])
+                         history=job.earlier_outcomes())
                  for i, (key, out, job) in enumerate(streams)]
         procs, rq = self.procs, self._results
         active = 1 if self.live else active_streams(len(state), len(procs), _available_mb())
