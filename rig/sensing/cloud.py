@@ -68,10 +68,17 @@ def as_points(points: Any) -> np.ndarray:
 
 
 def crop_mask(points: np.ndarray, cfg: CloudConfig) -> np.ndarray:
-    """Inside the workspace box (bounds inclusive)."""
+    """Inside the workspace box (bounds inclusive; a NaN coordinate is outside)."""
+    return box_mask(points, (cfg.crop_x_m[0], cfg.crop_y_m[0], cfg.crop_z_m[0]),
+                    (cfg.crop_x_m[1], cfg.crop_y_m[1], cfg.crop_z_m[1]))
+
+
+def box_mask(points: np.ndarray, lo: Any, hi: Any) -> np.ndarray:
+    """(N,) bool: ``lo <= p <= hi`` in every coordinate (one column at a time: a few times faster than a
+    row-wise ``np.all`` on an (N, 3) array)."""
     m = np.ones(points.shape[0], dtype=bool)
-    for k, (lo, hi) in enumerate((cfg.crop_x_m, cfg.crop_y_m, cfg.crop_z_m)):
-        m &= (points[:, k] >= lo) & (points[:, k] <= hi)
+    for k in range(3):
+        m &= (points[:, k] >= lo[k]) & (points[:, k] <= hi[k])
     return m
 
 
@@ -105,7 +112,7 @@ def ransac_plane(points: np.ndarray, distance_m: float, iterations: int, rng: np
     normals = normals[ok] / norm[ok, None]
     d = -np.einsum("ij,ij->i", normals, tri[ok, 0])
     sub = points if n <= max_score_points else points[rng.integers(0, n, max_score_points)]
-    scores = (np.abs(sub @ normals.T + d) <= distance_m).sum(axis=0)
+    scores = np.count_nonzero(np.abs(sub @ normals.T + d) <= distance_m, axis=0)
     best = int(np.argmax(scores))
     plane = np.array([*normals[best], d[best]])
     inliers = np.abs(points @ plane[:3] + plane[3]) <= distance_m
@@ -199,9 +206,13 @@ def preprocess(points: Any, colors: Any = None, cfg: CloudConfig | None = None,
         cols = cols.astype(np.uint8, copy=False)
     stats: dict[str, Any] = {"input": int(pts.shape[0])}
 
-    idx = np.flatnonzero(np.isfinite(pts).all(axis=1))
-    stats["finite"] = int(idx.size)
-    idx = idx[crop_mask(pts[idx], cfg)]
+    if np.count_nonzero(np.isfinite(pts)) == pts.size:      # the usual case (a back-projection): no gather
+        stats["finite"] = int(pts.shape[0])
+        idx = np.flatnonzero(crop_mask(pts, cfg))
+    else:
+        idx = np.flatnonzero(np.isfinite(pts).all(axis=1))
+        stats["finite"] = int(idx.size)
+        idx = idx[crop_mask(pts[idx], cfg)]
     stats["cropped"] = int(idx.size)
     cropped_idx = idx
     plane, inl = ransac_plane(pts[idx], cfg.ransac_distance_m, cfg.ransac_iterations, rng)
@@ -227,7 +238,7 @@ def preprocess(points: Any, colors: Any = None, cfg: CloudConfig | None = None,
     if cfg.normals_from == "cropped":
         # Only cropped points within the normal radius of the object's box can be neighbours.
         near = pts[cropped_idx]
-        support = near[np.all((near >= lo - cfg.normal_radius_m) & (near <= hi + cfg.normal_radius_m), axis=1)]
+        support = near[box_mask(near, lo - cfg.normal_radius_m, hi + cfg.normal_radius_m)]
     else:
         support = obj
     # Downsampling before the normals gives the same result as after (a normal depends only on the support
