@@ -191,6 +191,12 @@ class ProtocolConfig:
                                 " 3.2 rad/s^2, as the same author's public UR5 collection code ran (§3);"
                                 " urscript = movej's defaults 1.05 rad/s, 1.4 rad/s^2; peak = the UR5's"
                                 " 180 deg/s at 720 deg/s^2; custom = shake_speed_deg_s and shake_accel_deg_s2")
+    shake_timing: str = _f("trapezoid", choices=("trapezoid", "quintic"),
+                           doc="time scaling of each turn: trapezoid = constant acceleration to the peak speed,"
+                               " cruise, constant deceleration, as URScript's movej and MoveIt 1.0's iterative"
+                               " parabolic time parameterization run it (90 deg in 1.40 s with moveit);"
+                               " quintic = a smooth move of the same peak acceleration (1.68 s; the rig's"
+                               " turns before)")
     shake_speed_deg_s: float = _f(180.0, 1.0, math.degrees(specs.UR5_MAX_JOINT_SPEED_RAD_S),
                                   doc="peak wrist speed of the stability test with shake_profile = custom")
     shake_accel_deg_s2: float = _f(720.0, 10.0, 3000.0,

@@ -128,6 +128,30 @@ def test_rotate_joint(rig):
     assert max(speeds) <= math.radians(90) * 1.05
 
 
+@pytest.mark.parametrize("speed, accel, duration_s", [(3.2, 3.2, 1.40), (1.05, 1.4, 2.25)])
+def test_a_trapezoidal_turn_is_timed_as_movej_and_moveit_time_it(rig, speed, accel, duration_s):
+    # 90 deg of wrist: triangular at MoveIt's 3.2 rad/s^2 (2 sqrt(theta / a) = 1.40 s, peak 2.24 rad/s), and
+    # at movej's defaults 0.75 s up to 1.05 rad/s, cruise, 0.75 s down (theta / v + v / a = 2.25 s)
+    scene, arm = rig
+    scene.reset()
+    q = arm.q_ref()
+    q[5] += math.pi / 2
+    path = arm.joint_path(q, speed, accel, profile="trapezoid")
+    dt = scene.model.opt.timestep
+    assert path.duration_s == pytest.approx(duration_s, abs=0.01)
+    w = path.qd_rad_s[:, 5]
+    acc = np.diff(w) / dt
+    assert w.max() <= speed + 1e-9 and np.abs(acc).max() <= accel * 1.001
+    assert w.max() == pytest.approx(min(speed, math.sqrt(accel * math.pi / 2)), rel=0.01)
+    # constant acceleration from the start (a quintic starts at zero acceleration and has 1.68 s here)
+    assert acc[:10].min() == pytest.approx(accel, rel=0.01)
+    np.testing.assert_allclose(path.q_rad[-1], q, atol=1e-12)
+    quintic = arm.joint_path(q, speed, accel)
+    assert quintic.duration_s > duration_s + 0.1 and abs(np.diff(quintic.qd_rad_s[:, 5])[0] / dt) < 0.1 * accel
+    with pytest.raises(InputError, match="profile"):
+        arm.joint_path(q, speed, accel, profile="cubic")
+
+
 def test_bad_targets_are_refused(rig):
     scene, arm = rig
     scene.reset()

@@ -66,6 +66,30 @@ def _duration(distance: float, speed: float, accel: float) -> float:
     return max(_QUINTIC_PEAK_VEL * distance / speed, math.sqrt(_QUINTIC_PEAK_ACC * distance / accel))
 
 
+def _trapezoid_timing(distance: float, speed: float, accel: float) -> tuple[float, float]:
+    """(duration s, fraction of it spent accelerating) of a trapezoidal velocity profile: constant ``accel`` up
+    to ``speed``, cruise, constant deceleration (triangular when ``speed`` is not reached), as URScript's movej
+    and MoveIt 1.0's iterative parabolic time parameterization give."""
+    if distance <= 0.0:
+        return 0.0, 0.5
+    t_acc = speed / accel
+    if distance >= speed * t_acc:                 # reaches the cruise speed
+        duration = distance / speed + t_acc
+        return duration, t_acc / duration
+    return 2.0 * math.sqrt(distance / accel), 0.5
+
+
+def _trapezoid(tau: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarray]:
+    """Trapezoidal time scaling with acceleration fraction ``f`` (0 < f <= 1/2) and its derivative d s / d tau,
+    for tau in [0, 1]: s'' = +-1 / (f (1 - f)) while accelerating and decelerating, s' = 1 / (1 - f) between."""
+    k = 1.0 / (f * (1.0 - f))
+    rest = 1.0 - tau
+    s = np.where(tau < f, 0.5 * k * tau * tau,
+                 np.where(tau <= 1.0 - f, (tau - 0.5 * f) / (1.0 - f), 1.0 - 0.5 * k * rest * rest))
+    ds = np.where(tau < f, k * tau, np.where(tau <= 1.0 - f, 1.0 / (1.0 - f), k * rest))
+    return s, ds
+
+
 @dataclass(frozen=True)
 class JointPath:
     """A joint reference sampled once per physics step: ``q_rad[k]``, ``qd_rad_s[k]`` at ``t_s[k]``."""
@@ -203,8 +227,12 @@ class Arm:
         return q
 
     def joint_path(self, q_target, max_speed_rad_s=None, max_accel_rad_s2=None,
-                   q_start=None) -> JointPath:
-        """A synchronised quintic joint move from ``q_start`` (default: the current reference)."""
+                   q_start=None, profile: str = "quintic") -> JointPath:
+        """A synchronised joint move from ``q_start`` (default: the current reference): every joint on the same
+        time scaling, the one moving furthest within the speed and acceleration limits. ``profile``:
+        ``"quintic"`` (smooth, zero acceleration at both ends: the rig's own moves) or ``"trapezoid"``
+        (constant acceleration, cruise, constant deceleration: URScript's movej and MoveIt 1.0's
+        time-parameterized plans, for the stability test)."""
         q1 = self._check_target(q_target)
         v = DEFAULT_JOINT_SPEED_RAD_S if max_speed_rad_s is None else float(max_speed_rad_s)
         a = DEFAULT_JOINT_ACCEL_RAD_S2 if max_accel_rad_s2 is None else float(max_accel_rad_s2)
@@ -212,14 +240,20 @@ class Arm:
             raise InputError(f"max_speed_rad_s = {max_speed_rad_s}: must be positive")
         if not (a > 0 and math.isfinite(a)):
             raise InputError(f"max_accel_rad_s2 = {max_accel_rad_s2}: must be positive")
+        if profile not in ("quintic", "trapezoid"):
+            raise InputError(f"profile = {profile!r}: expected 'quintic' or 'trapezoid'")
         v = min(v, MAX_JOINT_SPEED_RAD_S)
         q0 = self.q_ref() if q_start is None else np.asarray(q_start, dtype=float)
         delta = q1 - q0
-        T = _duration(float(np.max(np.abs(delta))), v, a)
+        distance = float(np.max(np.abs(delta)))
+        if profile == "trapezoid":
+            T, f = _trapezoid_timing(distance, v, a)
+        else:
+            T = _duration(distance, v, a)
         n = max(1, int(math.ceil(T / self._dt - 1e-9)))
-        T = n * self._dt
+        T = n * self._dt                          # whole steps: the limits are kept (slightly undershot)
         t = np.arange(1, n + 1) * self._dt
-        s, ds = _quintic(t / T)
+        s, ds = _trapezoid(t / T, f) if profile == "trapezoid" else _quintic(t / T)
         return JointPath(t_s=t, q_rad=q0 + np.outer(s, delta), qd_rad_s=np.outer(ds / T, delta))
 
     def execute(self, path: JointPath, settle_s: float = 0.05, track_tcp: bool = False,
@@ -273,20 +307,22 @@ class Arm:
             n -= k
 
     def move_joints(self, q_target, max_speed_rad_s=None, settle_s: float = 0.05,
-                    max_accel_rad_s2=None, kinematic: bool = False) -> None:
-        """Smooth joint move to ``q_target`` (rad) within the speed limit (default URScript's 1.05 rad/s,
-        at most 180 deg/s) and acceleration limit (default 1.4 rad/s^2), then settle (``kinematic``: see
-        :meth:`execute`)."""
-        self.execute(self.joint_path(q_target, max_speed_rad_s, max_accel_rad_s2), settle_s, kinematic=kinematic)
+                    max_accel_rad_s2=None, kinematic: bool = False, profile: str = "quintic") -> None:
+        """Joint move to ``q_target`` (rad) within the speed limit (default URScript's 1.05 rad/s, at most
+        180 deg/s) and acceleration limit (default 1.4 rad/s^2) on the time scaling ``profile`` (see
+        :meth:`joint_path`), then settle (``kinematic``: see :meth:`execute`)."""
+        self.execute(self.joint_path(q_target, max_speed_rad_s, max_accel_rad_s2, profile=profile), settle_s,
+                     kinematic=kinematic)
 
     def rotate_joint(self, joint_name: str, delta_rad: float, speed_rad_s: float,
-                     settle_s: float = 0.05, max_accel_rad_s2=None) -> None:
+                     settle_s: float = 0.05, max_accel_rad_s2=None, profile: str = "quintic") -> None:
         """Turn one joint by ``delta_rad`` from the current reference at peak speed ``speed_rad_s``."""
         if joint_name not in ARM_JOINTS:
             raise InputError(f"joint {joint_name!r}: not one of {', '.join(ARM_JOINTS)}")
         q = self.q_ref()
         q[ARM_JOINTS.index(joint_name)] += float(delta_rad)
-        self.move_joints(q, max_speed_rad_s=speed_rad_s, settle_s=settle_s, max_accel_rad_s2=max_accel_rad_s2)
+        self.move_joints(q, max_speed_rad_s=speed_rad_s, settle_s=settle_s, max_accel_rad_s2=max_accel_rad_s2,
+                         profile=profile)
 
     # ------------------------------------------------------------ straight lines
     def plan_linear(self, world_T_tcp_target, speed_m_s: float = 0.1, q_start=None,

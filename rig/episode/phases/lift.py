@@ -48,7 +48,7 @@ def run(ctx: EpisodeContext) -> LiftResult:
         delta = rig.planner.elbow_delta_pointing_down()
         if abs(delta) > 1e-3:
             speed, accel = shake_rates_rad(p)
-            arm.rotate_joint("elbow_joint", delta, speed, max_accel_rad_s2=accel)
+            arm.rotate_joint("elbow_joint", delta, speed, max_accel_rad_s2=accel, profile=p.shake_timing)
             check_physics(sc, "elbow turn")
     is_held, f_mean = held(grip, sc)
     success = bool(is_held and grip.width_m() >= MIN_GAP_M and lifted)

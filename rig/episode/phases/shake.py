@@ -1,6 +1,7 @@
 """Phase ``shake``, the stability test (after a success only; facts §1): ``wrist_3_joint`` to +90 deg, back,
 to -90 deg, back (preset ``web``: ``elbow_joint`` by 90 deg and back), at the ``shake_profile``'s speed (the
-paper gives none; default MoveIt's unscaled wrist limits, 3.2 rad/s and 3.2 rad/s^2, facts §3).
+paper gives none; default MoveIt's unscaled wrist limits, 3.2 rad/s and 3.2 rad/s^2, facts §3), each turn on the
+``shake_timing`` (default a trapezoidal velocity profile, as MoveIt 1.0 and URScript's movej run it).
 
 **Stable** = the object stayed secure in the hand (the real label, facts §1): through the test and the settle
 after it, neither pad lost contact (force below ``HOLD_FORCE_N``) for longer than ``contact_loss_s`` (a
@@ -80,7 +81,7 @@ def run(ctx: EpisodeContext) -> ShakeResult:
         if any(not lo <= v + sum(moves[:k + 1]) <= hi for k in range(len(moves))):
             raise EpisodeInvalid(f"no room for the stability test on {joint} (at {math.degrees(v):.0f} deg)")
         for delta in moves:
-            arm.rotate_joint(joint, delta, speed, max_accel_rad_s2=accel)
+            arm.rotate_joint(joint, delta, speed, max_accel_rad_s2=accel, profile=p.shake_timing)
             check_physics(sc, "shake")
         arm.wait(SETTLE_S)
     finally:
