@@ -183,25 +183,38 @@ class Gripper:
         n = d.ncon
         if n == 0:
             return 0.0, 0.0
-        geom1, geom2 = d.contact.geom1[:n], d.contact.geom2[:n]
+        # a handful of contacts: plain Python over one copy of the contact table beats numpy's per-call costs
+        con = d.contact
+        geoms = con.geom[:n].tolist()
         L, R = self._left, self._right
-        on1 = (geom1 == L) | (geom1 == R)
-        on2 = (geom2 == L) | (geom2 == R)
-        idx = np.flatnonzero(on1 | on2)
-        if idx.size == 0:
+        bodies = m.geom_bodyid
+        pads, rows = [], []
+        for i, (g1, g2) in enumerate(geoms):
+            if g1 == L or g1 == R:
+                pad, other = g1, g2
+            elif g2 == L or g2 == R:
+                pad, other = g2, g1
+            else:
+                continue
+            if body_id is None or bodies[other] == body_id:
+                pads.append(pad)
+                rows.append(i)
+        if not rows:
             return 0.0, 0.0
-        pad = np.where(on1[idx], geom1[idx], geom2[idx])
-        other = np.where(on1[idx], geom2[idx], geom1[idx])
-        if body_id is not None:
-            keep = m.geom_bodyid[other] == body_id
-            idx, pad = idx[keep], pad[keep]
         if m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
-            adr = d.contact.efc_address[idx]
-            fn = np.where(adr >= 0, d.efc_force[np.maximum(adr, 0)], 0.0)
+            adr = con.efc_address[rows].tolist()
+            efc = d.efc_force
+            fn = [float(efc[a]) if a >= 0 else 0.0 for a in adr]
         else:
             f = self._force
-            fn = np.zeros(idx.size)
-            for k, i in enumerate(idx):
-                mujoco.mj_contactForce(m, d, int(i), f)
-                fn[k] = f[0]
-        return float(sum(fn[pad == L].tolist())), float(sum(fn[pad == R].tolist()))
+            fn = []
+            for i in rows:
+                mujoco.mj_contactForce(m, d, i, f)
+                fn.append(float(f[0]))
+        left = right = 0.0
+        for pad, force in zip(pads, fn):      # summed in contact order
+            if pad == L:
+                left += force
+            else:
+                right += force
+        return left, right
