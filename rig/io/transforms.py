@@ -164,9 +164,15 @@ class FrameTree:
         ids = [wire.frame_ids_field(self.names[int(self.parent_ids[b])], self.names[int(b)]) for b in self.moving]
         size = wire.POSE_SIZE
         out = []
+        heads: dict[int, list[bytes]] = {}    # each entry's key and length, by the timestamp field's length
         for k, t_ns in enumerate(times_ns):
             ts = wire.timestamp_field(t_ns)
-            row = poses[k].tobytes()
-            out.append(b"".join(wire.frame_transform_entry(fid, row[i * size:(i + 1) * size], ts)
-                                for i, fid in enumerate(ids)))
+            row = memoryview(poses[k].tobytes())
+            head = heads.get(len(ts))
+            if head is None:
+                head = heads[len(ts)] = [wire.frame_transform_entry_key(len(fid) + size + len(ts)) for fid in ids]
+            parts: list = []
+            for i, fid in enumerate(ids):     # the bytes of wire.frame_transform_entry, without a call each
+                parts += (head[i], fid, row[i * size:(i + 1) * size], ts)
+            out.append(b"".join(parts))
         return out

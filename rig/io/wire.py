@@ -94,3 +94,8 @@ def frame_transform_entry(frame_ids: bytes, pose: bytes, timestamp: bytes) -> by
     """One FrameTransform as an element of ``FrameTransforms.transforms``; the elements of one message are
     concatenated to make the serialized ``foxglove.FrameTransforms``."""
     return len_field(TAG_FRAME_TRANSFORMS_TRANSFORMS, frame_ids + pose + timestamp)
+
+
+def frame_transform_entry_key(payload_size: int) -> bytes:
+    """The key and length that start :func:`frame_transform_entry` for a payload of ``payload_size`` bytes."""
+    return bytes([TAG_FRAME_TRANSFORMS_TRANSFORMS]) + varint(payload_size)
