@@ -12,7 +12,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from rig.sensing.camera import DepthCamera
-from rig.sensing.cloud import estimate_normals, orient_away_from, preprocess, ransac_plane, statistical_outliers
+from rig.sensing.cloud import (crop_mask, estimate_normals, orient_away_from, preprocess, ransac_plane,
+                               statistical_outliers)
 from rig.io.pcd import read_pcd, write_pcd
 from rig.config import CameraConfig, CloudConfig
 from rig.errors import InputError
@@ -105,6 +106,12 @@ def test_nan_points_are_dropped(scan):
     assert out.stats["finite"] == len(pts) - 5000
     assert np.isfinite(out.points).all() and not np.isin(bad, out.indices).any()
     assert len(out) > 10000
+    # the crop it reports is the workspace box's, NaN rows outside; the same with and without NaNs
+    inside = crop_mask(pts, CloudConfig())
+    assert np.array_equal(out.cropped, np.flatnonzero(inside)) and out.stats["cropped"] == inside.sum()
+    clean = preprocess(cloud.points, None, CloudConfig(), np.random.default_rng(0))
+    assert np.array_equal(clean.cropped, np.flatnonzero(crop_mask(cloud.points, CloudConfig())))
+    assert np.isin(clean.indices, clean.cropped).all() and not np.isin(bad, out.cropped).any()
 
 
 def test_nothing_above_the_table_gives_an_empty_cloud(scan):

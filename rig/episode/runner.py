@@ -249,7 +249,6 @@ def episode_streams(ctx: EpisodeContext):
     the episode file and of the live stream). The record leaves out the measured wall time, so the same seed
     gives byte-identical files."""
     from rig.io.episode_messages import EpisodeStreams
-    from rig.sensing.cloud import crop_mask
 
     rig, s = ctx.rig, ctx.recorder
     scan = ctx.results.get("scan")
@@ -261,8 +260,9 @@ def episode_streams(ctx: EpisodeContext):
     sampled = None if cands is None else cands.candidates
     intr = rig.intr
     # the published cloud: the scan in the world frame, cropped to the workspace box (the cloud pipeline's
-    # first step); the whole field of view stays in the depth image and its calibration
-    keep = None if cloud is None else crop_mask(cloud.points, ctx.config.cloud)
+    # first step); the whole field of view stays in the depth image and its calibration. The scan's
+    # preprocessing has cropped these very points already.
+    keep = None if cloud is None else scan.processed.cropped
     return EpisodeStreams(
         start_ns=start_ns_for(rig.object_id, ctx.spec.attempt), body_names=rig.body_names,
         tf_times_s=s.tf_times_s, tf_xpos=s.tf_xpos, tf_xquat=s.tf_xquat, phases=s.phases,

@@ -39,7 +39,8 @@ class ProcessedCloud:
 
     ``points`` (N, 3) float64 m; ``normals`` (N, 3) float64 unit; ``colors`` (N, 3) uint8 or None; ``indices``
     (N,) int64 rows of the input that were kept; ``plane`` (a, b, c, d) of the table ``a x + b y + c z + d = 0``
-    with a unit normal pointing to the side the object is on (None if not found); ``stats`` counts per step.
+    with a unit normal pointing to the side the object is on (None if not found); ``stats`` counts per step;
+    ``cropped`` (M,) int64 rows of the input inside the workspace box (the first step's output, ascending).
     """
 
     points: np.ndarray
@@ -48,6 +49,7 @@ class ProcessedCloud:
     indices: np.ndarray
     plane: tuple[float, float, float, float] | None = None
     stats: dict[str, Any] = field(default_factory=dict)
+    cropped: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -180,11 +182,13 @@ def orient_away_from(points: np.ndarray, normals: np.ndarray, origin: np.ndarray
     return out
 
 
-def _empty(colors: np.ndarray | None, plane: np.ndarray | None, stats: dict[str, Any]) -> ProcessedCloud:
+def _empty(colors: np.ndarray | None, plane: np.ndarray | None, stats: dict[str, Any],
+           cropped: np.ndarray) -> ProcessedCloud:
     return ProcessedCloud(points=np.zeros((0, 3)), normals=np.zeros((0, 3)),
                           colors=None if colors is None else np.zeros((0, 3), np.uint8),
                           indices=np.zeros(0, np.int64),
-                          plane=None if plane is None else tuple(float(v) for v in plane), stats=stats)
+                          plane=None if plane is None else tuple(float(v) for v in plane), stats=stats,
+                          cropped=cropped.astype(np.int64))
 
 
 def preprocess(points: Any, colors: Any = None, cfg: CloudConfig | None = None,
@@ -218,7 +222,7 @@ def preprocess(points: Any, colors: Any = None, cfg: CloudConfig | None = None,
     plane, inl = ransac_plane(pts[idx], cfg.ransac_distance_m, cfg.ransac_iterations, rng)
     if plane is None:
         stats.update(plane_inliers=0, above_plane=0, sor_kept=0, output=0)
-        return _empty(cols, None, stats)
+        return _empty(cols, None, stats, cropped_idx)
     idx = idx[~inl]
     stats["plane_inliers"] = int(inl.sum())
     stats["above_plane"] = int(idx.size)
@@ -227,7 +231,7 @@ def preprocess(points: Any, colors: Any = None, cfg: CloudConfig | None = None,
         plane = -plane
     if idx.size == 0:
         stats.update(sor_kept=0, output=0)
-        return _empty(cols, plane, stats)
+        return _empty(cols, plane, stats, cropped_idx)
     keep = statistical_outliers(pts[idx], cfg.sor_neighbours, cfg.sor_std_ratio)
     idx = idx[keep]
     stats["sor_kept"] = int(idx.size)
@@ -250,4 +254,5 @@ def preprocess(points: Any, colors: Any = None, cfg: CloudConfig | None = None,
     normals = orient_away_from(obj, normals, origin)
     stats["output"] = int(idx.size)
     return ProcessedCloud(points=obj, normals=normals, colors=None if cols is None else cols[idx],
-                          indices=idx.astype(np.int64), plane=tuple(float(v) for v in plane), stats=stats)
+                          indices=idx.astype(np.int64), plane=tuple(float(v) for v in plane), stats=stats,
+                          cropped=cropped_idx.astype(np.int64))
