@@ -39,6 +39,33 @@ def test_top_down_grasp_across_the_can_succeeds(can):
     assert rec["slip_mm"] < 5
 
 
+def test_the_stability_test_turns_at_moveit_timing(can):
+    """Four 90 deg wrist turns at MoveIt 1.0's 3.2 rad/s^2, trapezoidal (1.40 s each, peak 2.24 rad/s), each
+    followed by 0.05 s of settling, then 0.3 s still: 6.10 s; the quintic turns of before take 1.68 s each."""
+    seen = {}
+    for timing in ("trapezoid", "quintic"):
+        runner = can if timing == "trapezoid" else EpisodeRunner(
+            Config().replace(protocol={"shake_timing": timing}), "diced_tomatoes_can", record_streams=False)
+        w3 = runner.scene.arm_dof_adr[5]
+        speeds = []
+        def hook(s, speeds=speeds, w3=w3):
+            speeds.append(abs(float(s.data.qvel[w3])))
+        runner.scene.step_hooks.append(hook)
+        try:
+            rec = runner.run(attempt=0, placement="upright", scan_index=0, seed=11, success_ratio_before=0.0,
+                             grasp_world_T=top_down_at(can, 11))
+        finally:
+            runner.scene.step_hooks.remove(hook)
+            if runner is not can:
+                runner.close()
+        assert rec["success"] is True, rec
+        seen[timing] = (runner.last_timings["shake"]["sim_s"], max(speeds))
+    assert seen["trapezoid"][0] == pytest.approx(6.10, abs=0.03)
+    assert seen["quintic"][0] == pytest.approx(4 * (1.68 + 0.05) + 0.3, abs=0.05)
+    # the wrist's measured peak speed: the servo rounds the reference's peak (2.24 and 1.75 rad/s) off a little
+    assert 0.8 * 2.24 < seen["trapezoid"][1] <= 2.24 and seen["quintic"][1] < seen["trapezoid"][1] - 0.3
+
+
 @pytest.mark.parametrize("offset", [(0.10, 0.0, 0.0), (0.0, 0.0, 0.15)], ids=["10cm_beside", "15cm_above"])
 def test_the_same_grasp_beside_or_above_the_can_fails(can, offset):
     rec = can.run(attempt=0, placement="upright", scan_index=0, seed=11, success_ratio_before=0.0,
