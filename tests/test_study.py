@@ -263,9 +263,19 @@ def test_folds_are_stratified_and_seeded(campaign, cache):
     assert np.array_equal(f, make_folds(s, 3, seed=4))
     counts = np.bincount(f, minlength=3)
     assert counts.max() - counts.min() <= 1
+    # what make_folds promises: every (object, outcome) group and every outcome class split to within one
+    # sample, so an object to within one per outcome class it has
+    outcome = s.success.astype(int) + s.stable.astype(int)
+    for out_k in np.unique(outcome):
+        per = np.bincount(f[outcome == out_k], minlength=3)
+        assert per.max() - per.min() <= 1
+        for oid in OBJECTS:
+            per = np.bincount(f[(s.object_id == oid) & (outcome == out_k)], minlength=3)
+            assert per.max() - per.min() <= 1
     for oid in OBJECTS:
         per = np.bincount(f[s.object_id == oid], minlength=3)
-        assert per.max() - per.min() <= 1
+        assert per.max() - per.min() <= len(np.unique(outcome[s.object_id == oid]))
+    assert not np.array_equal(f, make_folds(s, 3, seed=5))
 
 
 def test_device_selection():
