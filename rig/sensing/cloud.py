@@ -210,13 +210,10 @@ def preprocess(points: Any, colors: Any = None, cfg: CloudConfig | None = None,
         cols = cols.astype(np.uint8, copy=False)
     stats: dict[str, Any] = {"input": int(pts.shape[0])}
 
-    if np.count_nonzero(np.isfinite(pts)) == pts.size:      # the usual case (a back-projection): no gather
-        stats["finite"] = int(pts.shape[0])
-        idx = np.flatnonzero(crop_mask(pts, cfg))
-    else:
-        idx = np.flatnonzero(np.isfinite(pts).all(axis=1))
-        stats["finite"] = int(idx.size)
-        idx = idx[crop_mask(pts[idx], cfg)]
+    finite = np.isfinite(pts)
+    # (counted per row only when some value is not finite: a back-projection never has one)
+    stats["finite"] = int(pts.shape[0]) if finite.all() else int(finite.all(axis=1).sum())
+    idx = np.flatnonzero(crop_mask(pts, cfg))      # a non-finite coordinate is outside the box
     stats["cropped"] = int(idx.size)
     cropped_idx = idx
     plane, inl = ransac_plane(pts[idx], cfg.ransac_distance_m, cfg.ransac_iterations, rng)
