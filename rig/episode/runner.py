@@ -17,7 +17,6 @@ degenerate cloud), so one bad episode never stops a campaign.
 from __future__ import annotations
 
 import dataclasses
-
 import time
 from pathlib import Path
 from typing import Any
