@@ -93,7 +93,8 @@ def pose_fields(p: np.ndarray, q_wxyz: np.ndarray) -> np.ndarray:
 def frame_transform_entry(frame_ids: bytes, pose: bytes, timestamp: bytes) -> bytes:
     """One FrameTransform as an element of ``FrameTransforms.transforms``; the elements of one message are
     concatenated to make the serialized ``foxglove.FrameTransforms``."""
-    return len_field(TAG_FRAME_TRANSFORMS_TRANSFORMS, frame_ids + pose + timestamp)
+    payload = frame_ids + pose + timestamp
+    return frame_transform_entry_key(len(payload)) + payload
 
 
 def frame_transform_entry_key(payload_size: int) -> bytes:
