@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -267,3 +268,30 @@ def test_table_plane_can_be_disabled():
         generate_candidates(P, N, CFG, np.random.default_rng(0))
     c = generate_candidates(P, N, CFG, np.random.default_rng(0), table_z_m=None)
     assert c.n_found > 0 and c.stats["wall_points"] == 0
+
+
+@pytest.mark.parametrize("placements, outer_m, finger_m", [(10, 0.105, 0.01), (1, 0.105, 0.01), (7, 0.09, 0.02),
+                                                           (25, 0.12, 0.005)])
+def test_window_minima_equal_a_sliding_minimum_filter(placements, outer_m, finger_m):
+    """The sparse-table window minima equal scipy's centred sliding minimum sampled at each placement (the
+    definition of the profile windows), clipped windows at the profile's end included."""
+    from scipy.ndimage import minimum_filter1d
+
+    from rig.grasping.candidates import _hand, _window_minima
+    cfg = dataclasses.replace(CandidateConfig(), lateral_placements=placements, hand_outer_diameter_m=outer_m,
+                              finger_width_m=finger_m)
+    hand = _hand(cfg, 0.003)
+    rng = np.random.default_rng(4)
+    prof = rng.uniform(-0.02, 0.05, size=(37, hand.n_bins)).astype(np.float32)
+    prof[rng.random(prof.shape) < 0.6] = np.inf           # most bins empty, as in a real profile
+    half_od = hand.od / 2
+    spans = ((-half_od - hand.rho, -half_od + hand.fw + hand.rho), (half_od - hand.fw - hand.rho, half_od + hand.rho),
+             (-half_od - hand.rho, half_od + hand.rho), (half_od, half_od + 0.2))   # the last runs off the end
+    got = _window_minima(prof, hand, spans)
+    for (y0, y1), g in zip(spans, got):
+        lo = max(math.floor((hand.offsets[0] + y0 - hand.y_lo) / hand.bin_m - 1e-9), 0)
+        size = math.floor((hand.offsets[0] + y1 - hand.y_lo) / hand.bin_m + 1e-9) - lo + 1
+        ref = minimum_filter1d(prof, size=size, axis=1, mode="constant", cval=np.inf)
+        cols = np.minimum(lo + np.arange(hand.offsets.size) * hand.sub + size // 2, prof.shape[1] - 1)
+        assert g.shape == (prof.shape[0], hand.offsets.size)
+        np.testing.assert_array_equal(g, ref[:, cols])

@@ -82,7 +82,7 @@ from typing import Any
 
 import numpy as np
 from scipy.ndimage import (binary_closing, binary_erosion, binary_fill_holes, gaussian_filter,
-                           maximum_filter, minimum_filter1d)
+                           maximum_filter)
 from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
@@ -311,16 +311,38 @@ def _frames(vox: np.ndarray, vn: np.ndarray, tree: cKDTree, idx: np.ndarray, rad
     return nrm, binormal, axis
 
 
-def _windows(prof: np.ndarray, hand: _Hand, y0: float, y1: float) -> np.ndarray:
-    """(H, J): per hand and placement, the smallest profile value over the bins touching [s + y0, s + y1]."""
-    lo = math.floor((hand.offsets[0] + y0 - hand.y_lo) / hand.bin_m - 1e-9)
-    hi = math.floor((hand.offsets[0] + y1 - hand.y_lo) / hand.bin_m + 1e-9)
-    lo = max(lo, 0)
-    size = hi - lo + 1
-    mf = minimum_filter1d(prof, size=size, axis=1, mode="constant", cval=np.inf)
-    starts = lo + np.arange(hand.offsets.size) * hand.sub
-    cols = np.minimum(starts + size // 2, prof.shape[1] - 1)
-    return mf[:, cols]
+def _window_minima(prof: np.ndarray, hand: _Hand, spans: tuple[tuple[float, float], ...]) -> list[np.ndarray]:
+    """Per span ``(y0, y1)``: (H, J), per hand and placement, the smallest profile value over the bins touching
+    ``[s + y0, s + y1]`` (``inf`` beyond the profile).
+
+    A window of L bins is the minimum of two overlapping runs of 2^k <= L bins, and the run minima for every
+    start come from halving (a sparse table): a few whole-array minima shared by every span, then one gather per
+    span. ``min`` is exact, so this equals a sliding minimum filter of each width sampled at the placements."""
+    H, W = prof.shape
+    J = hand.offsets.size
+    windows = []
+    for y0, y1 in spans:
+        lo = max(math.floor((hand.offsets[0] + y0 - hand.y_lo) / hand.bin_m - 1e-9), 0)
+        hi = math.floor((hand.offsets[0] + y1 - hand.y_lo) / hand.bin_m + 1e-9)
+        size = hi - lo + 1
+        starts = lo + np.arange(J) * hand.sub
+        # a centred window clipped at the last bin starts earlier (the filter's frame)
+        starts = np.minimum(starts + size // 2, W - 1) - size // 2
+        windows.append((starts, size))
+    longest = max(size for _, size in windows)
+    top = max(0, longest.bit_length() - 1)
+    end = max(int(s.max()) + size for s, size in windows)        # one past the last bin any window reads
+    table = [np.full((H, max(end, W)), np.inf, dtype=prof.dtype)]
+    table[0][:, :W] = prof
+    for k in range(1, top + 1):        # table[k][:, i] = min of the 2^k bins from i
+        prev, half = table[-1], 1 << (k - 1)
+        table.append(np.minimum(prev[:, :-half], prev[:, half:]))
+    out = []
+    for starts, size in windows:
+        k = size.bit_length() - 1
+        t = table[k]
+        out.append(np.minimum(t[:, starts], t[:, starts + size - (1 << k)]))
+    return out
 
 
 def _longest_run_middle(valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -401,6 +423,9 @@ def _search_chunk(vox: np.ndarray, vn: np.ndarray, virtual: np.ndarray, tree: cK
     half_od = hand.od / 2
     out: dict[str, list] = {k: [] for k in ("T", "score", "width")}
     cos_phi = math.cos(math.radians(cfg.friction_cone_deg))
+    spans = ((-half_od - hand.rho, -half_od + hand.fw + hand.rho),     # left finger, right finger, base
+             (half_od - hand.fw - hand.rho, half_od + hand.rho),
+             (-half_od - hand.rho, half_od + hand.rho))
     for theta in hand.thetas:
         ct, st = math.cos(theta), math.sin(theta)
         a = -(ct * nrm + st * binormal)                # (S, 3) approach
@@ -418,9 +443,7 @@ def _search_chunk(vox: np.ndarray, vn: np.ndarray, virtual: np.ndarray, tree: cK
         prof = np.full(S * nb, np.inf, dtype=np.float32)
         np.minimum.at(prof, (sr * nb + b)[solid], (xr - rho)[solid])
         prof = prof.reshape(S, nb)
-        f_left = _windows(prof, hand, -half_od - hand.rho, -half_od + hand.fw + hand.rho)
-        f_right = _windows(prof, hand, half_od - hand.fw - hand.rho, half_od + hand.rho)
-        base = _windows(prof, hand, -half_od - hand.rho, half_od + hand.rho)
+        f_left, f_right, base = _window_minima(prof, hand, spans)
         top_max = np.minimum(np.minimum(f_left, f_right), base + hand.depth).astype(np.float64)
         top_max = np.minimum(top_max, hand.depth)
         if table_z is not None:
