@@ -132,6 +132,42 @@ def test_campaign_samples_carry_the_journal_labels_and_are_cached(campaign, cach
     assert len(msgs) == 1 and "from the cache" in msgs[0]
 
 
+def test_a_run_of_several_campaigns_pools_their_samples(campaign, cache, tmp_path, capsys):
+    """`run --seed A,B --out RUN` leaves RUN/seed_<n>/ campaigns: the study pools them, in seed order, each
+    campaign's samples exactly as its own (and from its own cache)."""
+    from rig.study.data import count_attempts, detect_source
+    run_dir = tmp_path / "run"
+    for seed in (10, 2):     # seed 2 comes first although made second
+        shutil.copytree(campaign, run_dir / f"seed_{seed}")
+    (run_dir / "seed_x").mkdir()            # not a campaign: ignored
+    one = load_samples(campaign, 256, seed=0, cache_dir=cache, progress=None)
+    assert detect_source(run_dir) == ("campaigns", run_dir)
+    assert count_attempts(run_dir) == 2 * len(one)
+    pooled = load_samples(run_dir, 256, seed=0, cache_dir=cache, progress=None)
+    assert len(pooled) == 2 * len(one)
+    for half in (slice(0, len(one)), slice(len(one), None)):
+        assert np.array_equal(pooled.points[half], one.points) and np.array_equal(pooled.stable[half], one.stable)
+        assert np.array_equal(pooled.attempt[half], one.attempt)
+    assert pooled.source["kind"] == "campaigns" and pooled.source["campaigns"] == ["seed_2", "seed_10"]
+    assert pooled.source["digest"] != one.source["digest"] and pooled.object_names == one.object_names
+    code, out, err = run(run_dir, *QUICK, "--representations", "pose", "--labels", "success", "--out",
+                         tmp_path / "o", capsys=capsys)
+    assert code == 0, err
+    res = json.loads((tmp_path / "o" / "results.json").read_text())
+    assert res["data"]["train"]["samples"] == 2 * len(one)
+    assert "a run of campaigns" in (tmp_path / "o" / "report.md").read_text()
+
+
+def test_campaigns_of_other_object_sets_are_not_pooled(campaign, cache, tmp_path):
+    import dataclasses
+
+    from rig.study.data import pool_samples
+    one = load_samples(campaign, 256, seed=0, cache_dir=cache, progress=None)
+    other = dataclasses.replace(one, object_names={k: f"{v}_2" for k, v in one.object_names.items()})
+    with pytest.raises(InputError, match="object id .* in one campaign and"):
+        pool_samples([one, other], [tmp_path / "seed_0", tmp_path / "seed_1"], tmp_path)
+
+
 def test_the_real_layout_from_export_gives_the_journal_labels(campaign, exported, cache, tmp_path):
     camp = load_samples(campaign, 256, seed=0, cache_dir=cache, progress=None)
     real = load_samples(exported, 256, seed=0, cache_dir=cache, progress=None)  # the parent of grasp_ds/

@@ -36,7 +36,7 @@ def read_campaign_config(directory: Path) -> tuple[Config, dict[str, Any]]:
     it is missing, unreadable, not UTF-8, not TOML, or its ``[campaign]`` table is malformed)."""
     p = Path(directory) / CONFIG
     if not p.exists() and not p.is_symlink():
-        inner = _seed_campaigns(Path(directory))
+        inner = seed_campaigns(Path(directory))
         if inner:
             raise InputError(f"{directory}: not a campaign directory (no {CONFIG}) but a run of several seeds: give "
                              f"one of its campaigns ({', '.join(inner[:3])}{', ...' if len(inner) > 3 else ''})")
@@ -54,7 +54,7 @@ def read_campaign_config(directory: Path) -> tuple[Config, dict[str, Any]]:
     return config_from_dict(data, source=str(p)), camp
 
 
-def _seed_campaigns(directory: Path) -> list[str]:
+def seed_campaigns(directory: Path) -> list[str]:
     """The campaign directories ``seed_<seed>/`` of a run of several seeds (``run --seed 0,1,...``), by seed."""
     try:
         names = [e.name for e in directory.iterdir() if e.name.startswith("seed_") and (e / CONFIG).is_file()]

@@ -1,12 +1,15 @@
 """Samples for the grasp-success study: labels, grasp pose and the paper's preprocessed object cloud.
 
-Two sources, told apart by what the directory holds:
+Three sources, told apart by what the directory holds:
 
 - **A campaign** (``config.toml``, ``episodes.jsonl``, ``episodes/<object>/<attempt:03d>.mcap``): every valid
   episode of the journal gives its labels and ``grasp_pose``; its cloud is the scan's depth image (from the
   MCAP file) back-projected with the depth camera's calibration and the camera pose of the record, then the
   paper's preprocessing with the campaign's own ``[cloud]`` settings. The ``/scan/points`` topic is not used,
   so files without it work the same.
+- **A run of several campaigns** (``run --seed 1-3 --out RUN``: ``RUN/seed_<seed>/``, each a campaign): the
+  samples of every campaign, in the order of their seeds, pooled into one set (each campaign's samples are
+  made, and cached, exactly as that campaign's alone; an attempt is then (campaign, object, attempt)).
 - **The real dataset's layout** (``grasp_ds/`` or its parent; facts §2): ``json_files/<object_id>/<attempt>``
   JSON documents (no extension, or ``.json``) for the labels and ``grasp_pose``; the cloud from
   ``point_clouds_processed/<object_id>/<attempt>.pcd`` when present (the repository's processed clouds:
@@ -121,8 +124,16 @@ class Samples:
 # --------------------------------------------------------------------------------------------------------
 
 
+def run_campaigns(directory: str | Path) -> list[Path]:
+    """The campaigns of a run of several seeds (``RUN/seed_<seed>/``), in the order of their seeds; empty when
+    ``directory`` is not such a run."""
+    from rig.campaign.journal import seed_campaigns
+    return [Path(directory) / name for name in seed_campaigns(Path(directory))]
+
+
 def detect_source(directory: str | Path) -> tuple[str, Path]:
-    """``("campaign", dir)`` or ``("real", grasp_ds root)``; InputError when the directory is neither."""
+    """``("campaign", dir)``, ``("campaigns", run dir)`` or ``("real", grasp_ds root)``; InputError when the
+    directory is none of them."""
     d = Path(directory)
     if not d.exists():
         raise InputError(f"{d}: no such directory")
@@ -130,11 +141,13 @@ def detect_source(directory: str | Path) -> tuple[str, Path]:
         raise InputError(f"{d}: not a directory")
     if (d / "config.toml").is_file() or (d / "episodes.jsonl").is_file():
         return "campaign", d
+    if run_campaigns(d):
+        return "campaigns", d
     for root in (d, d / "grasp_ds"):
         if (root / "json_files").is_dir():
             return "real", root
-    raise InputError(f"{d}: neither a campaign (no config.toml) nor the real dataset's layout "
-                     f"(no json_files/ or grasp_ds/json_files/)")
+    raise InputError(f"{d}: neither a campaign (no config.toml), a run of campaigns (no seed_<n>/config.toml) nor "
+                     f"the real dataset's layout (no json_files/ or grasp_ds/json_files/)")
 
 
 def fixed_size(points: np.ndarray, normals: np.ndarray, n: int,
@@ -451,6 +464,9 @@ def load_samples(directory: str | Path, n_points: int = 1024, seed: int = 0, cac
     if int(n_points) < 16:
         raise InputError(f"--points {n_points}: at least 16")
     kind, root = detect_source(directory)
+    if kind == "campaigns":
+        subs = run_campaigns(root)
+        return pool_samples([load_samples(sub, n_points, seed, cache_dir, progress) for sub in subs], subs, root)
     if kind == "campaign":
         from rig.campaign.journal import read_campaign_config, read_journal
         read_campaign_config(root)
@@ -483,6 +499,24 @@ def load_samples(directory: str | Path, n_points: int = 1024, seed: int = 0, cac
     return s
 
 
+def pool_samples(parts: list[Samples], dirs: list[Path], root: Path) -> Samples:
+    """The samples of a run's campaigns (``parts``, from the directories ``dirs``, in the order of their seeds) as
+    one set. InputError when two campaigns give one object id different names (not the same object set)."""
+    names: dict[int, str] = {}
+    for part, d in zip(parts, dirs):
+        for oid, name in part.object_names.items():
+            if names.setdefault(oid, name) != name:
+                raise InputError(f"{root}: object id {oid} is {names[oid]!r} in one campaign and {name!r} in {d}")
+    cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in
+           ("points", "normals", "grasp_pos", "grasp_quat", "success", "stable", "object_id", "attempt",
+            "n_distinct")}
+    digest = hashlib.sha256(" ".join(p.source.get("digest", "") for p in parts).encode()).hexdigest()
+    source = {"kind": "campaigns", "path": str(root), "campaigns": [d.name for d in dirs],
+              "digest": digest}
+    return Samples(**cat, object_names=dict(sorted(names.items())), source=source,
+                   dropped=[d for p in parts for d in p.dropped])
+
+
 def check_sources(source: Any, train: Any, test: Any) -> None:
     """Refuse (InputError) a study given both DIR and --train/--test, neither, or only one of --train/--test."""
     if source is not None and (train is not None or test is not None):
@@ -496,6 +530,8 @@ def check_sources(source: Any, train: Any, test: Any) -> None:
 def count_attempts(directory: str | Path) -> int:
     """The number of attempts a source offers before loading (valid journal records, or JSON documents)."""
     kind, root = detect_source(directory)
+    if kind == "campaigns":
+        return sum(count_attempts(sub) for sub in run_campaigns(root))
     if kind == "campaign":
         from rig.campaign.journal import read_campaign_config, read_journal
         read_campaign_config(root)

@@ -54,7 +54,7 @@ def paired_difference(res: dict[str, Any], label: str, a: str, b: str, key: str 
     return np.asarray(fa) - np.asarray(fb)
 
 
-KIND_TITLES = {"campaign": "a campaign", "real": "the real dataset's layout"}
+KIND_TITLES = {"campaign": "a campaign", "campaigns": "a run of campaigns", "real": "the real dataset's layout"}
 
 
 def _source_line(res: dict[str, Any]) -> str:
