@@ -2,12 +2,14 @@
 
 A refactor must not change what the rig does. ``tests/test_golden.py`` runs this campaign and compares it with
 ``tests/data/golden_campaign.json``. A change that is meant to alter behaviour (a new physical model, a new
-record field) regenerates the file on purpose::
+record field) bumps ``rig.behaviour.BEHAVIOUR_VERSION`` (campaigns made before it then refuse ``--resume``) and
+regenerates the file on purpose::
 
     python tests/golden.py        # rewrites tests/data/golden_campaign.json
 
-and says so in its commit. The fingerprint is only comparable under the same numerical libraries (MuJoCo,
-NumPy, SciPy, mink, OpenCV), whose versions it records.
+and says so in its commit; the script refuses to record a changed behaviour under the file's own behaviour
+version. The fingerprint is only comparable under the same numerical libraries
+(``rig.behaviour.NUMERICAL_LIBRARIES``), whose versions it records.
 """
 
 from __future__ import annotations
@@ -15,17 +17,13 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
-from importlib import metadata
 from pathlib import Path
+
+from rig.behaviour import BEHAVIOUR_VERSION, library_versions  # (the test imports them from here)
 
 GOLDEN = Path(__file__).resolve().parent / "data" / "golden_campaign.json"
 OBJECTS = "diced_tomatoes_can,salt,soap_box"
 ATTEMPTS, UPRIGHT, SEED = 4, 2, 5
-LIBRARIES = ("mujoco", "numpy", "scipy", "mink", "opencv-python-headless", "foxglove-sdk")
-
-
-def library_versions() -> dict[str, str]:
-    return {name: metadata.version(name) for name in LIBRARIES}
 
 
 def fingerprint(out: Path) -> dict:
@@ -56,13 +54,21 @@ def fingerprint(out: Path) -> dict:
             meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             att = {a.name: hashlib.sha256(a.data).hexdigest()[:24] for a in reader.iter_attachments()}
         episodes[f"{path.parent.name}/{path.stem}"] = {"messages": msgs, "metadata": meta, "attachments": att}
-    return {"libraries": library_versions(), "journal": journal, "episodes": episodes}
+    return {"behaviour_version": BEHAVIOUR_VERSION, "libraries": library_versions(), "journal": journal,
+            "episodes": episodes}
 
 
 def main() -> int:
     import tempfile
     with tempfile.TemporaryDirectory() as td:
         fp = fingerprint(Path(td) / "c")
+    if GOLDEN.exists():
+        old = json.loads(GOLDEN.read_text())
+        same_stamp = old.get("behaviour_version") == BEHAVIOUR_VERSION and old.get("libraries") == fp["libraries"]
+        if same_stamp and (old["journal"], old["episodes"]) != (fp["journal"], fp["episodes"]):
+            print(f"the behaviour changed under behaviour version {BEHAVIOUR_VERSION}: bump "
+                  f"rig.behaviour.BEHAVIOUR_VERSION, then regenerate", file=sys.stderr)
+            return 1
     GOLDEN.parent.mkdir(parents=True, exist_ok=True)
     GOLDEN.write_text(json.dumps(fp, indent=1, sort_keys=True) + "\n")
     print(f"wrote {GOLDEN}: {len(fp['journal'])} episodes")

@@ -184,6 +184,33 @@ def test_resume_with_another_configuration_is_refused(reference, tmp_path):
     assert r.returncode == 2 and "--resume" in r.stderr
 
 
+@pytest.mark.parametrize("edit, needle", [
+    (lambda c: c.update(behaviour_version=0), "behaviour version 0"),
+    (lambda c: [c.pop("behaviour_version"), c.pop("libraries")], "earlier rig"),
+    (lambda c: c["libraries"].update(mujoco="2.3.0"), "mujoco 2.3.0"),
+])
+def test_resume_by_a_rig_of_another_behaviour_is_refused(reference, tmp_path, edit, needle):
+    """A campaign records the rig's behaviour version and numerical libraries; a rig that would continue it with
+    other episodes than an uninterrupted run refuses, and changes nothing."""
+    import tomllib
+
+    import tomli_w
+    d = tmp_path / "copy"
+    shutil.copytree(reference, d)
+    lines = (d / "episodes.jsonl").read_text().splitlines(keepends=True)
+    (d / "episodes.jsonl").write_text("".join(lines[:3]))          # interrupted after 3 episodes
+    cfg = tomllib.loads((d / "config.toml").read_text())
+    assert cfg["campaign"]["behaviour_version"] >= 1 and "mujoco" in cfg["campaign"]["libraries"]
+    edit(cfg["campaign"])
+    (d / "config.toml").write_text(tomli_w.dumps(cfg))
+    before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
+    r = collect("run", *ARGS, "--out", d, "--resume")
+    last = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(last) == 1 and last[0].startswith("error: --resume:"), r.stderr
+    assert needle in last[0] and "start a new campaign" in last[0]
+    assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before
+
+
 def test_report_and_export(reference, tmp_path):
     import cv2
     r = collect("report", reference, check=True)

@@ -7,11 +7,13 @@ import json
 
 import pytest
 
-from golden import GOLDEN, fingerprint, library_versions
+from golden import BEHAVIOUR_VERSION, GOLDEN, fingerprint, library_versions
 
 
 def test_fixed_campaign_matches_the_golden_fingerprint(tmp_path):
     golden = json.loads(GOLDEN.read_text())
+    assert golden.get("behaviour_version") == BEHAVIOUR_VERSION, \
+        "the golden fingerprint belongs to another behaviour version: regenerate it (python tests/golden.py)"
     if golden["libraries"] != library_versions():
         pytest.skip(f"golden fingerprint made with {golden['libraries']}, these are {library_versions()}")
     got = fingerprint(tmp_path / "c")
@@ -26,3 +28,4 @@ def test_fixed_campaign_matches_the_golden_fingerprint(tmp_path):
         diff = sorted(t for t in set(have["messages"]) | set(want["messages"])
                       if have["messages"].get(t) != want["messages"].get(t))
         assert not diff, f"{eid}: the payloads of {diff} differ"
+    # (a deliberate change bumps rig.behaviour.BEHAVIOUR_VERSION and regenerates: see tests/golden.py)

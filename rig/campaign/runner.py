@@ -49,6 +49,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
+from rig.behaviour import resume_mismatch, stamp
 from rig.campaign import protocol
 from rig.campaign.journal import (CONFIG, JOURNAL, SUMMARY, JournalAppender, canonical_order, mcap_path,
                                   read_campaign_config, read_journal, read_journal_lines, summarize, write_journal)
@@ -109,7 +110,9 @@ class CampaignSpec:
                    else f"config {config_path}")
 
     def campaign_table(self) -> dict[str, Any]:
-        return {"seed": self.seed, "objects": list(self.objects), "object_ids": list(self.object_ids)}
+        """The ``[campaign]`` table of ``config.toml``: the seed, the objects and the stamp of the rig that makes
+        the campaign (:func:`rig.behaviour.stamp`)."""
+        return {"seed": self.seed, "objects": list(self.objects), "object_ids": list(self.object_ids), **stamp()}
 
     def config_text(self) -> str:
         import tomli_w
@@ -521,6 +524,11 @@ def open_campaign(spec: CampaignSpec, resume: bool) -> OpenCampaign:
                     list(old_camp.get("objects", [])) != list(spec.objects):
                 raise InputError(f"--resume: {out} was made with another configuration "
                                  f"(seed, objects or settings differ from {out / CONFIG})")
+            why = resume_mismatch(old_camp)
+            if why:
+                raise InputError(f"--resume: {out} cannot be continued by this rig: {why}; the episodes still to "
+                                 f"run would not be the ones its finished episodes belong with (finish it with the "
+                                 f"rig that made it, or start a new campaign)")
             episodes = out / "episodes"
             if (episodes.exists() or episodes.is_symlink()) and not episodes.is_dir():
                 raise InputError(f"--resume: {episodes} is not a directory")
