@@ -6,7 +6,8 @@ libraries. :data:`BEHAVIOUR_VERSION` is bumped with every change that can change
 configuration (a new physical model, a corrected label, another record field: whatever changes the behaviour
 fingerprint ``tests/data/golden_campaign.json``, which records the value it was made with). A campaign stamps
 both in its ``config.toml`` (:func:`stamp`), and ``run --resume`` refuses a campaign whose stamp differs
-(:func:`resume_mismatch`): its finished episodes and the ones still to run would not be one campaign's.
+(:func:`resume_mismatch`): its finished episodes and the ones still to run would not be one campaign's. Every
+episode record carries the version too, so ``replay`` can say why an episode of another rig does not match.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 from rig import __version__
 
 #: Bump with every change that can change an episode for the same seed and configuration (module docstring).
-BEHAVIOUR_VERSION = 1
+BEHAVIOUR_VERSION = 2       # 2: every episode record carries behaviour_version
 
 #: The libraries whose numbers are in every episode: physics, linear algebra, IK and its QP solver, image
 #: filters, mesh sampling, and the episode file's encoder.

@@ -130,7 +130,7 @@ def test_replay_matches(episode):
     assert "match" in r.stdout
 
 
-def _rewrite_with_labels_flipped(src: Path, dst: Path) -> None:
+def _rewrite_with_labels_flipped(src: Path, dst: Path, behaviour_version: int | None = None) -> None:
     with open(src, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -148,12 +148,16 @@ def _rewrite_with_labels_flipped(src: Path, dst: Path) -> None:
             if c.topic == "/episode/result":
                 rec = json.loads(data)
                 rec["success"] = not rec["success"]
+                if behaviour_version is not None:
+                    rec["behaviour_version"] = behaviour_version
                 data = json.dumps(rec).encode()
             w.add_message(chan[c.id], m.log_time, data, m.publish_time)
         for md in meta:
             d = dict(md.metadata)
             if md.name == "episode":
                 d["success"] = "false" if d["success"] == "true" else "true"
+                if behaviour_version is not None:
+                    d["behaviour_version"] = str(behaviour_version)
             w.add_metadata(md.name, d)
         for a in atts:
             w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
@@ -165,7 +169,14 @@ def test_replay_of_altered_labels_fails(episode, tmp_path):
     _rewrite_with_labels_flipped(episode[0], bad)
     r = collect("replay", bad)
     assert r.returncode == 1, r.stdout + r.stderr
-    assert "success" in r.stdout
+    assert "success" in r.stdout and "behaviour version" not in r.stdout
+    # a file of another rig's behaviour says so beside the differences
+    from rig.behaviour import BEHAVIOUR_VERSION
+    assert read_episode(episode[0])["record"]["behaviour_version"] == BEHAVIOUR_VERSION
+    old = tmp_path / "older.mcap"
+    _rewrite_with_labels_flipped(episode[0], old, behaviour_version=BEHAVIOUR_VERSION - 1)
+    r = collect("replay", old)
+    assert r.returncode == 1 and f"behaviour version {BEHAVIOUR_VERSION - 1}" in r.stdout, r.stdout + r.stderr
 
 
 def test_replay_refuses_bad_files(episode, tmp_path):

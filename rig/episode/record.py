@@ -88,6 +88,8 @@ class EpisodeRecord:
     object_detected: bool = _f("boolean", contract=False, omit_none=True,
                                doc="the gripper's object-detected status after the lift")
     final_object_pose: dict = _f("pose", contract=False, doc="the object's pose at the end of the episode")
+    behaviour_version: int = _f("integer", contract=False, omit_none=True,
+                                doc="the behaviour version of the rig that made the episode (rig.behaviour)")
 
     def to_json(self, wall_time: bool = True) -> dict[str, Any]:
         """The record as JSON values, keys in field order; ``wall_time=False`` for the episode file."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rig.behaviour import BEHAVIOUR_VERSION
 from rig.config import config_from_toml
 from rig.errors import InputError
 from rig.frames import T_from_pose_dict, rotation_angle_deg
@@ -56,5 +57,9 @@ def replay_file(path) -> tuple[bool, list[str]]:
         if dp > POSITION_TOL_M or da > ANGLE_TOL_DEG:
             diffs.append(f"final object pose: {1000 * dp:.2f} mm / {da:.2f} deg apart")
     if diffs:
+        made = rec.get("behaviour_version")
+        if made != BEHAVIOUR_VERSION:
+            diffs.append(f"(the file was made by a rig of behaviour version {made if made is not None else '0 (older)'}"
+                         f", this rig is version {BEHAVIOUR_VERSION}: its episodes are not expected to match)")
         return False, [f"mismatch: {rec.get('episode_id')}"] + diffs
     return True, [f"match: {rec.get('episode_id')} success={new['success']} stable={new['stable']}"]

@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from rig.behaviour import BEHAVIOUR_VERSION
 from rig.config import Config, load_config
 from rig.episode import phases as protocol_phases
 from rig.episode.context import EpisodeContext, EpisodeInvalid, EpisodeSpec, Rig, draw_generators
@@ -107,7 +108,7 @@ class EpisodeRunner:
             attempt=int(spec.attempt), placement=spec.placement, scan_index=int(spec.scan_index),
             seed=int(spec.seed), n_candidates=0, success_ratio_before=float(spec.success_ratio_before),
             sim_time_s=0.0, wall_time_s=0.0, replacements=0, placement_tries=0, grip_force_setting_n=force,
-            protocol=cfg.protocol.preset, calibration_seed=rig.calibration.seed)
+            protocol=cfg.protocol.preset, calibration_seed=rig.calibration.seed, behaviour_version=BEHAVIOUR_VERSION)
         return EpisodeContext(rig=rig, spec=spec, force_n=force, rngs=draw_generators(spec.seed), record=rec,
                               recorder=Recorder(enabled=record_streams,
                                                 live=self.live if record_streams else None))
