@@ -29,3 +29,21 @@ def test_fixed_campaign_matches_the_golden_fingerprint(tmp_path):
                       if have["messages"].get(t) != want["messages"].get(t))
         assert not diff, f"{eid}: the payloads of {diff} differ"
     # (a deliberate change bumps rig.behaviour.BEHAVIOUR_VERSION and regenerates: see tests/golden.py)
+
+
+def test_the_golden_script_refuses_a_changed_behaviour_under_the_same_version(tmp_path, monkeypatch):
+    """``python tests/golden.py`` rewrites the fingerprint only when the behaviour version moved with it (the
+    fingerprint computed here is the recorded one, so the check is the script's and runs no campaign)."""
+    import golden
+    current = json.loads(GOLDEN.read_text())
+    current["libraries"] = library_versions()
+    monkeypatch.setattr(golden, "fingerprint", lambda out: json.loads(json.dumps(current)))
+    stale = json.loads(json.dumps(current))
+    stale["journal"][0]["sim_time_s"] += 1.0            # the behaviour the file holds differs from the rig's
+    path = tmp_path / "golden.json"
+    monkeypatch.setattr(golden, "GOLDEN", path)
+    path.write_text(json.dumps(stale))
+    assert golden.main() == 1 and json.loads(path.read_text()) == stale
+    stale["behaviour_version"] = BEHAVIOUR_VERSION - 1     # made under an older version: the bump allows it
+    path.write_text(json.dumps(stale))
+    assert golden.main() == 0 and json.loads(path.read_text()) == current
