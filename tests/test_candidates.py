@@ -277,7 +277,7 @@ def test_window_minima_equal_a_sliding_minimum_filter(placements, outer_m, finge
     definition of the profile windows), clipped windows at the profile's end included."""
     from scipy.ndimage import minimum_filter1d
 
-    from rig.grasping.candidates import _hand, _window_minima
+    from rig.grasping.candidates import _hand, _window_minima, profile_windows
     cfg = dataclasses.replace(CandidateConfig(), lateral_placements=placements, hand_outer_diameter_m=outer_m,
                               finger_width_m=finger_m)
     hand = _hand(cfg, 0.003)
@@ -287,7 +287,7 @@ def test_window_minima_equal_a_sliding_minimum_filter(placements, outer_m, finge
     half_od = hand.od / 2
     spans = ((-half_od - hand.rho, -half_od + hand.fw + hand.rho), (half_od - hand.fw - hand.rho, half_od + hand.rho),
              (-half_od - hand.rho, half_od + hand.rho), (half_od, half_od + 0.2))   # the last runs off the end
-    got = _window_minima(prof, hand, spans)
+    got = _window_minima(prof, profile_windows(hand, prof.shape[1], spans))
     for (y0, y1), g in zip(spans, got):
         lo = max(math.floor((hand.offsets[0] + y0 - hand.y_lo) / hand.bin_m - 1e-9), 0)
         size = math.floor((hand.offsets[0] + y1 - hand.y_lo) / hand.bin_m + 1e-9) - lo + 1

@@ -311,14 +311,20 @@ def _frames(vox: np.ndarray, vn: np.ndarray, tree: cKDTree, idx: np.ndarray, rad
     return nrm, binormal, axis
 
 
-def _window_minima(prof: np.ndarray, hand: _Hand, spans: tuple[tuple[float, float], ...]) -> list[np.ndarray]:
-    """Per span ``(y0, y1)``: (H, J), per hand and placement, the smallest profile value over the bins touching
-    ``[s + y0, s + y1]`` (``inf`` beyond the profile).
+@dataclass(frozen=True)
+class _Windows:
+    """Where the profile windows of some spans lie (:func:`profile_windows`): per span, the first bin of each
+    placement's window and its length; ``top`` the sparse table's last level, ``end`` one past the last bin any
+    window reads."""
 
-    A window of L bins is the minimum of two overlapping runs of 2^k <= L bins, and the run minima for every
-    start come from halving (a sparse table): a few whole-array minima shared by every span, then one gather per
-    span. ``min`` is exact, so this equals a sliding minimum filter of each width sampled at the placements."""
-    H, W = prof.shape
+    spans: tuple[tuple[np.ndarray, int], ...]
+    top: int
+    end: int
+
+
+def profile_windows(hand: _Hand, n_bins: int, spans: tuple[tuple[float, float], ...]) -> _Windows:
+    """The windows of ``spans`` ((y0, y1) about each placement) on a profile of ``n_bins`` bins: computed once per
+    hand, used by :func:`_window_minima` for every orientation."""
     J = hand.offsets.size
     windows = []
     for y0, y1 in spans:
@@ -327,18 +333,28 @@ def _window_minima(prof: np.ndarray, hand: _Hand, spans: tuple[tuple[float, floa
         size = hi - lo + 1
         starts = lo + np.arange(J) * hand.sub
         # a centred window clipped at the last bin starts earlier (the filter's frame)
-        starts = np.minimum(starts + size // 2, W - 1) - size // 2
+        starts = np.minimum(starts + size // 2, n_bins - 1) - size // 2
         windows.append((starts, size))
     longest = max(size for _, size in windows)
-    top = max(0, longest.bit_length() - 1)
-    end = max(int(s.max()) + size for s, size in windows)        # one past the last bin any window reads
-    table = [np.full((H, max(end, W)), np.inf, dtype=prof.dtype)]
+    end = max(int(s.max()) + size for s, size in windows)
+    return _Windows(spans=tuple(windows), top=max(0, longest.bit_length() - 1), end=max(end, n_bins))
+
+
+def _window_minima(prof: np.ndarray, windows: _Windows) -> list[np.ndarray]:
+    """Per span of ``windows``: (H, J), per hand and placement, the smallest profile value over the bins touching
+    ``[s + y0, s + y1]`` (``inf`` beyond the profile).
+
+    A window of L bins is the minimum of two overlapping runs of 2^k <= L bins, and the run minima for every
+    start come from halving (a sparse table): a few whole-array minima shared by every span, then one gather per
+    span. ``min`` is exact, so this equals a sliding minimum filter of each width sampled at the placements."""
+    H, W = prof.shape
+    table = [np.full((H, windows.end), np.inf, dtype=prof.dtype)]
     table[0][:, :W] = prof
-    for k in range(1, top + 1):        # table[k][:, i] = min of the 2^k bins from i
+    for k in range(1, windows.top + 1):        # table[k][:, i] = min of the 2^k bins from i
         prev, half = table[-1], 1 << (k - 1)
         table.append(np.minimum(prev[:, :-half], prev[:, half:]))
     out = []
-    for starts, size in windows:
+    for starts, size in windows.spans:
         k = size.bit_length() - 1
         t = table[k]
         out.append(np.minimum(t[:, starts], t[:, starts + size - (1 << k)]))
@@ -423,9 +439,9 @@ def _search_chunk(vox: np.ndarray, vn: np.ndarray, virtual: np.ndarray, tree: cK
     half_od = hand.od / 2
     out: dict[str, list] = {k: [] for k in ("T", "score", "width")}
     cos_phi = math.cos(math.radians(cfg.friction_cone_deg))
-    spans = ((-half_od - hand.rho, -half_od + hand.fw + hand.rho),     # left finger, right finger, base
-             (half_od - hand.fw - hand.rho, half_od + hand.rho),
-             (-half_od - hand.rho, half_od + hand.rho))
+    windows = profile_windows(hand, nb, ((-half_od - hand.rho, -half_od + hand.fw + hand.rho),   # left finger,
+                                         (half_od - hand.fw - hand.rho, half_od + hand.rho),    # right finger,
+                                         (-half_od - hand.rho, half_od + hand.rho)))            # base
     for theta in hand.thetas:
         ct, st = math.cos(theta), math.sin(theta)
         a = -(ct * nrm + st * binormal)                # (S, 3) approach
@@ -443,7 +459,7 @@ def _search_chunk(vox: np.ndarray, vn: np.ndarray, virtual: np.ndarray, tree: cK
         prof = np.full(S * nb, np.inf, dtype=np.float32)
         np.minimum.at(prof, (sr * nb + b)[solid], (xr - rho)[solid])
         prof = prof.reshape(S, nb)
-        f_left, f_right, base = _window_minima(prof, hand, spans)
+        f_left, f_right, base = _window_minima(prof, windows)
         top_max = np.minimum(np.minimum(f_left, f_right), base + hand.depth).astype(np.float64)
         top_max = np.minimum(top_max, hand.depth)
         if table_z is not None:
