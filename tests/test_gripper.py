@@ -132,6 +132,24 @@ def test_squeeze_force_matches_the_command(force_n):
     assert gr.pad_forces_n(body_id=scene.model.body("base_link").id) == (0.0, 0.0)
 
 
+def test_pad_forces_are_the_contact_forces():
+    """The pad forces read from the constraint forces equal mj_contactForce's normal forces, summed per pad."""
+    scene, gr, _ = _block_scene(width_m=0.040)
+    m, d = scene.model, scene.data
+    gr.close(force_n=100, speed_mm_s=150)
+    scene.step(50)
+    left_id, right_id = m.geom("left_pad").id, m.geom("right_pad").id
+    f, sums = np.zeros(6), {left_id: 0.0, right_id: 0.0}
+    for i in range(d.ncon):
+        g1, g2 = d.contact.geom[i]
+        pad = g1 if g1 in sums else g2 if g2 in sums else None
+        if pad is not None and m.geom_bodyid[g1 if pad == g2 else g2] == 0:
+            mujoco.mj_contactForce(m, d, i, f)
+            sums[pad] += f[0]
+    assert sums[left_id] > 50 and sums[right_id] > 50
+    assert gr.pad_forces_n(body_id=0) == pytest.approx((sums[left_id], sums[right_id]), rel=1e-12)
+
+
 def test_fingertip_squeeze_keeps_pads_parallel():
     """A block touching only the last 8 mm of the pads: the force still matches and the pads do not tilt."""
     scene, gr, _ = _block_scene(width_m=0.040, depth_along_approach_m=0.028, half_length_m=0.004)

@@ -99,6 +99,10 @@ class Gripper:
         self._dt = float(m.opt.timestep)
         self._cmd_time_s = -math.inf
         self._force = np.zeros(6)
+        # read once: the stability test asks for the pad forces every 10 ms of sim time, and an option read
+        # through the bindings costs more than the rest of the sum (the rig sets the cone before compiling)
+        self._elliptic = m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+        self._geom_body = m.geom_bodyid.tolist()
 
     # ---------------------------------------------------------------- commands
     def command(self, position: float, force_n: float, speed_mm_s: float) -> None:
@@ -179,7 +183,7 @@ class Gripper:
         """Contact normal force (N) on ``left_pad`` and ``right_pad``, from ``mj_contactForce``; with
         ``body_id``, only contacts with geoms of that body. (With elliptic cones a contact's normal force is its
         first constraint force, read for all pad contacts at once; the same numbers, summed in the same order.)"""
-        m, d = self.scene.model, self.scene.data
+        d = self.scene.data
         n = d.ncon
         if n == 0:
             return 0.0, 0.0
@@ -187,7 +191,7 @@ class Gripper:
         con = d.contact
         geoms = con.geom[:n].tolist()
         L, R = self._left, self._right
-        bodies = m.geom_bodyid
+        bodies = self._geom_body
         pads, rows = [], []
         for i, (g1, g2) in enumerate(geoms):
             if g1 == L or g1 == R:
@@ -201,12 +205,12 @@ class Gripper:
                 rows.append(i)
         if not rows:
             return 0.0, 0.0
-        if m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC:
-            adr = con.efc_address[rows].tolist()
+        if self._elliptic:
+            adr = con.efc_address[:n].tolist()
             efc = d.efc_force
-            fn = [float(efc[a]) if a >= 0 else 0.0 for a in adr]
+            fn = [float(efc[adr[i]]) if adr[i] >= 0 else 0.0 for i in rows]
         else:
-            f = self._force
+            m, f = self.scene.model, self._force
             fn = []
             for i in rows:
                 mujoco.mj_contactForce(m, d, i, f)

@@ -62,7 +62,8 @@ def run(ctx: EpisodeContext) -> ShakeResult:
             if state["lost_since"] is None:
                 state["lost_since"] = t
             state["longest_loss"] = max(state["longest_loss"], t - state["lost_since"] + CHECK_PERIOD_S)
-        state["slip"] = max(state["slip"], float(np.linalg.norm(object_in_tcp(sc) - rel0)))
+        rel = object_in_tcp(sc) - rel0
+        state["slip"] = max(state["slip"], math.sqrt(rel.dot(rel)))     # np.linalg.norm's sum, without its checks
         state["pivot"] = max(state["pivot"], rotation_angle_deg(R0.T @ object_R_in_tcp(sc)))
 
     sc.step_hooks.append(monitor)
