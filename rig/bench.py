@@ -8,7 +8,11 @@ cycle over a few catalogue objects, the calibrated default protocol):
   episode / floor.
 - ``phases``: seconds of wall time per phase; ``phases_sim_s`` the simulated seconds per phase.
 - ``scan_capture_s``: the scan's capture alone (render + noise + back-projection + preprocessing).
-- ``steps_per_s``: steps per second of the composed rig with the object resting on the table.
+- ``steps_per_s``: steps per second of the composed rig with the object resting on the table;
+  ``machine_speed`` that against :data:`REFERENCE_STEPS_PER_S`, the same figure on the machine the time goals
+  were set on at its usual speed. Shared machines of one kind run 4-5x slower in some hours: a time goal not
+  met at a low ``machine_speed`` says little about the rig, while the ratios (episode / floor, two workers /
+  one, file size) hold at any speed.
 - ``campaign`` (``--campaign``): the same 40 episodes (4 objects x 10 attempts) as a campaign with 2 and with 1
   local workers, MCAP and worker start-up included: episodes per second, the speed-up (one run, the ratio of
   the two), and the 1500-attempt campaign's time it implies on 2 workers. The campaigns run before the
@@ -46,6 +50,10 @@ GOALS: dict[str, tuple[str, float]] = {   # figure -> (direction, goal)
     "campaign_1500_s": ("<=", 240.0),
 }
 BENCH_OBJECTS = ("diced_tomatoes_can", "salt", "soap_box", "bathroom_cleaner")
+#: Steps per second of the composed rig at rest (median over BENCH_OBJECTS) on the 2-core machine the time goals
+#: were set on, at its usual speed (the README's "Speed").
+REFERENCE_STEPS_PER_S = 55_000.0
+SLOW_MACHINE = 0.8      # below this share of the reference speed the table says the time goals are not comparable
 
 
 def steps_per_second(scene, seconds: float = 1.0) -> float:
@@ -128,6 +136,7 @@ def run_bench(episodes: int = 8, object_name: str | None = None, campaign: bool 
     med = statistics.median
     out: dict[str, Any] = {
         "objects_run": names, "episodes": len(walls), "build_s": med(build_s), "steps_per_s": med(sps),
+        "machine_speed": med(sps) / REFERENCE_STEPS_PER_S,
         "episode_wall_s": med(walls), "physics_floor_s": med(floors), "sim_time_s": med(sims),
         "overhead_ratio": med(walls) / max(med(floors), 1e-9),
         "record_wall_s": med(recs), "mcap_bytes": int(med(sizes)), "mcap_ratio": med(sizes) / BASELINE_MCAP_BYTES,
@@ -258,7 +267,9 @@ def _bench_full() -> dict[str, Any]:
 
 def format_table(r: dict[str, Any]) -> str:
     lines = [f"bench: {r['episodes']} episodes of {', '.join(r['objects_run'])} (model build {r['build_s']:.2f} s, "
-             f"{r['steps_per_s']:.0f} steps/s with the object at rest; {r['cpu_count']} cores)", "",
+             f"{r['steps_per_s']:.0f} steps/s with the object at rest; {r['cpu_count']} cores)",
+             f"machine speed {r['machine_speed']:.2f} of the reference ({REFERENCE_STEPS_PER_S:.0f} steps/s at rest, "
+             f"where the time goals were set)", "",
              f"{'phase':<12}{'wall s':>10}{'sim s':>10}"]
     for k, v in r["phases"].items():
         lines.append(f"{k:<12}{v:>10.4f}{r['phases_sim_s'].get(k, 0.0):>10.3f}")
@@ -297,4 +308,7 @@ def format_table(r: dict[str, Any]) -> str:
     for k, g in r["goals"].items():
         mark = {True: "met", False: "NOT met", None: "-"}[g["met"]]
         lines.append(f"  {k:<22}{g['value']:>10.3f}   goal {g['goal']:<8} {mark}")
+    if r["machine_speed"] < SLOW_MACHINE:
+        lines += [f"  (this machine ran at {r['machine_speed']:.2f} of the reference speed: the time goals are not "
+                  f"comparable here;", "   episode / floor, the two workers' ratio and the file size are)"]
     return "\n".join(lines)

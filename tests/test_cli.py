@@ -60,6 +60,22 @@ def test_bench_json_has_the_figures():
     for phase in ("place", "scan", "candidates", "select", "approach", "close", "lift"):
         assert phase in out["phases"]
     assert out["steps_per_s"] > 1000
+    assert out["machine_speed"] > 0
+
+
+def _bench_result(machine_speed):
+    return {"episodes": 1, "objects_run": ["salt"], "build_s": 0.3, "steps_per_s": 55_000.0 * machine_speed,
+            "machine_speed": machine_speed, "cpu_count": 2, "phases": {"place": 0.01}, "phases_sim_s": {"place": 1},
+            "episode_wall_s": 0.25, "physics_floor_s": 0.1, "overhead_ratio": 2.5, "sim_time_s": 10.0,
+            "scan_capture_s": 0.06, "record_wall_s": 0.02, "mcap_bytes": 580_000, "mcap_ratio": 0.41,
+            "goals": {"episode_wall_s": {"value": 0.25, "goal": "<= 0.3", "met": True}}}
+
+
+def test_bench_table_says_when_the_machine_is_too_slow_for_the_time_goals():
+    from rig.bench import format_table
+    slow, usual = format_table(_bench_result(0.21)), format_table(_bench_result(1.02))
+    assert "machine speed 0.21 of the reference" in slow and "not comparable here" in slow
+    assert "machine speed 1.02 of the reference" in usual and "not comparable" not in usual
 
 
 def test_bench_repeat_needs_campaign_and_a_count():
