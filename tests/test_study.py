@@ -5,6 +5,7 @@ labels, frames, the gripper cloud, folds, the report, refusals), never a learnin
 """
 
 import json
+import os
 import shutil
 import sys
 
@@ -322,6 +323,21 @@ def test_device_selection():
     if not torch.cuda.is_available():
         with pytest.raises(InputError, match="--device cuda"):
             select_device("cuda")
+
+
+def test_study_workers_stop_at_the_pools_sigterm_under_the_stop_handlers():
+    """The training pool's workers do not keep the command's stop handlers: its terminate ends them at once."""
+    import multiprocessing as mp
+    import signal
+
+    from rig.campaign.runner import worker_start_method
+    from rig.signals import stop_on_signals
+    from rig.study import train
+    with stop_on_signals():
+        ctx = mp.get_context(worker_start_method())
+        with ctx.Pool(1, initializer=train._worker_init, initargs=(1, os.getpid(), None)) as pool:
+            got = pool.apply(signal.getsignal, (signal.SIGTERM,)), pool.apply(signal.getsignal, (signal.SIGINT,))
+    assert got == (signal.SIG_DFL, signal.SIG_IGN)
 
 
 def test_parallel_jobs_give_the_same_models(campaign, tmp_path, capsys):

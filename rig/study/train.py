@@ -20,9 +20,10 @@ from __future__ import annotations
 import hashlib
 import math
 import os
+import signal
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -345,7 +346,7 @@ class _Job:
     progress: Callable[[str], None]
 
 
-_CURRENT_JOB: _Job | None = None      # set before forking workers (they inherit it)
+_CURRENT_JOB: _Job | None = None      # set before forking workers (they inherit it), or sent to spawned ones
 _PARENT_PID: int | None = None        # in a worker: the study's process
 
 
@@ -380,9 +381,19 @@ def _run_task(job: _Job, label: str, f: int) -> tuple[tuple[str, int], tuple[dic
     return (label, f), (fold_out, r.test_prob)
 
 
-def _worker_init(threads: int, parent: int) -> None:
-    global _PARENT_PID
+def _worker_init(threads: int, parent: int, job: _Job | None = None) -> None:
+    """A training worker's start: the study's pid, its torch threads and (spawned) the job it was sent.
+
+    A forked worker inherits the command's stop handlers (:func:`rig.signals.stop_on_signals`), under which a
+    second SIGTERM is ignored: the pool's ``terminate`` at the end could then wait for it for ever. A worker
+    dies at the pool's SIGTERM (the default) and leaves Ctrl-C to the study's process, which ends the pool."""
+    global _PARENT_PID, _CURRENT_JOB
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _PARENT_PID = parent
+    if job is not None:
+        _CURRENT_JOB = job
     torch.set_num_threads(max(1, threads))
 
 
@@ -392,16 +403,22 @@ def _worker(task: tuple[str, int]):
 
 
 def _run_tasks(job: _Job, tasks: list[tuple[str, int]], jobs: int):
-    """The training runs of one representation, one after the other or ``jobs`` at a time in forked worker
-    processes (the inputs are inherited, not copied)."""
+    """The training runs of one representation, one after the other or ``jobs`` at a time in worker processes:
+    forked where that is safe (:func:`rig.campaign.runner.worker_start_method`: the inputs are inherited, not
+    copied), else spawned and sent the job once each (a process with threads of its own, such as Ray's or a
+    renderer's, cannot be forked safely)."""
     global _CURRENT_JOB
     if jobs <= 1 or len(tasks) <= 1:
         return [_run_task(job, *t) for t in tasks]
     import multiprocessing as mp
+
+    from rig.campaign.runner import worker_start_method
+    ctx = mp.get_context(worker_start_method())
+    sent = None if ctx.get_start_method() == "fork" else replace(job, progress=_stderr)
     _CURRENT_JOB = job
     try:
-        with mp.get_context("fork").Pool(min(jobs, len(tasks)), initializer=_worker_init,
-                                         initargs=(torch.get_num_threads(), os.getpid())) as pool:
+        with ctx.Pool(min(jobs, len(tasks)), initializer=_worker_init,
+                      initargs=(torch.get_num_threads(), os.getpid(), sent)) as pool:
             return list(pool.imap_unordered(_worker, tasks))
     finally:
         _CURRENT_JOB = None
