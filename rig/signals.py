@@ -6,6 +6,7 @@ files removed by the atomic writers (:mod:`rig.io.atomic`), worker processes end
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 from typing import Iterator
@@ -29,21 +30,30 @@ class Interrupted(KeyboardInterrupt):
 def stop_on_signals() -> Iterator[None]:
     """While the block runs, SIGINT, SIGTERM and SIGHUP raise :class:`Interrupted` (once: later signals are
     ignored while the command cleans up). A signal ignored when the block starts stays ignored (``nohup``). Only
-    in the main thread (elsewhere the block runs unchanged)."""
+    in the main thread (elsewhere the block runs unchanged).
+
+    Only in the process that entered the block: a process forked inside it (a ``multiprocessing`` worker) inherits
+    the handler, and there a signal takes the path it had before the block (the default ends the process, Python's
+    SIGINT handler raises ``KeyboardInterrupt``). A forked worker that kept "later signals are ignored" would
+    survive its pool's ``terminate`` and hang the join."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     state = {"raised": False}
+    owner_pid = os.getpid()
+    old: dict[int, object] = {}
 
     def handler(signum, frame):
         global last_signal
+        if os.getpid() != owner_pid:
+            _as_before(signum, frame, old.get(signum, signal.SIG_DFL))
+            return
         if state["raised"]:
             return
         state["raised"] = True
         last_signal = signal.Signals(signum).name
         raise Interrupted(signum)
 
-    old = {}
     for sig in STOP_SIGNALS:
         try:
             if signal.getsignal(sig) is signal.SIG_IGN:
@@ -56,3 +66,14 @@ def stop_on_signals() -> Iterator[None]:
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)
+
+
+def _as_before(signum: int, frame, before) -> None:
+    """In a process forked under :func:`stop_on_signals`: the signal takes the disposition it had before the block
+    (``before``): the default is restored and the signal sent again, so the process ends as the signal means; a
+    Python handler (SIGINT's ``KeyboardInterrupt``) is called."""
+    if callable(before):
+        before(signum, frame)
+        return
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)

@@ -246,6 +246,55 @@ def test_workers_die_with_a_killed_parent(tmp_path):
     assert {f.name for f in (d / "episodes").rglob("*.mcap")} == names   # nothing goes on writing
 
 
+def _forked_child_under_stop_handlers(sig: int) -> tuple[bool, int]:
+    """Fork inside :func:`rig.signals.stop_on_signals` after the parent took one stop signal; the child sends
+    itself ``sig`` twice. Returns (the parent raised ``Interrupted``, the child's wait status)."""
+    from rig.signals import Interrupted, stop_on_signals
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)   # as in a terminal, however pytest was started
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    raised = False
+    try:
+        with stop_on_signals():
+            try:
+                os.kill(os.getpid(), sig)                       # the parent's first signal: later ones ignored
+                time.sleep(1)
+            except Interrupted:
+                raised = True
+            pid = os.fork()
+            if pid == 0:                                        # the child: nothing but os calls, then _exit
+                code = 4
+                try:
+                    os.kill(os.getpid(), sig)
+                    os.kill(os.getpid(), sig)
+                    time.sleep(2)
+                except Interrupted:
+                    code = 3                                    # took the parent's path
+                except KeyboardInterrupt:
+                    code = 5                                    # Python's own SIGINT path
+                except BaseException:
+                    code = 6
+                os._exit(code)
+            _, status = os.waitpid(pid, 0)
+    finally:
+        for s, h in saved.items():
+            signal.signal(s, h)
+    return raised, status
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_process_forked_under_the_stop_handlers_takes_the_signal_as_before(sig):
+    """Only the process that installed the stop handlers turns a signal into ``Interrupted`` and ignores the next:
+    a forked worker that kept them survived its pool's terminate (a hang). In the fork, SIGTERM ends the process
+    and SIGINT raises Python's ``KeyboardInterrupt``."""
+    raised, status = _forked_child_under_stop_handlers(sig)
+    assert raised
+    if sig == signal.SIGTERM:
+        assert os.WIFSIGNALED(status) and os.WTERMSIG(status) == signal.SIGTERM, status
+    else:
+        assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 5, status
+
+
 # ------------------------------------------------------------------------------------ 4. resume verifies
 
 
