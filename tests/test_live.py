@@ -22,16 +22,28 @@ from rig.io.mcap_reader import read_episode
 from rig.io.topics import TOPICS
 
 
+def _ephemeral_ports() -> tuple[int, int]:
+    """The range the kernel takes a client socket's own port from (Linux's ``ip_local_port_range``)."""
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            low, high = (int(v) for v in f.read().split())
+        return low, high
+    except (OSError, ValueError):
+        return 32768, 60999                                     # Linux's default
+
+
 def free_port(n: int = 1) -> int:
-    """A port p such that p .. p + n - 1 are free now."""
-    for _ in range(50):
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            p = s.getsockname()[1]
-        if p + n > 65535:
-            continue
+    """A port p such that p .. p + n - 1 are free now, below the ephemeral range: a viewer retrying to connect
+    to a port inside that range can be given that very port as its own and connect to itself (TCP's
+    simultaneous open), and the server's bind then fails with "address already in use"."""
+    import random
+    low = _ephemeral_ports()[0]
+    start = 10000 if low - n > 11000 else 1024
+    rng = random.Random()
+    for _ in range(200):
+        p = rng.randrange(start, max(start + 1, low - n))
         ok = True
-        for q in range(p + 1, p + n):
+        for q in range(p, p + n):
             with socket.socket() as s:
                 try:
                     s.bind(("127.0.0.1", q))
