@@ -83,7 +83,7 @@ def run_bench(episodes: int = 8, object_name: str | None = None, campaign: bool 
     cfg = Config().validate()
     names = resolve_objects(object_name) if object_name else list(BENCH_OBJECTS)
     # the campaigns first, while this process has rendered nothing, so that its workers are forked as those of
-    # `collect.py run` are (rig.campaign.runner.worker_start_method); the imports and the scan-pose search
+    # `collect.py run` are (rig.workers.worker_start_method); the imports and the scan-pose search
     # (found once per process) are done before any is timed
     scan_poses_for(cfg.camera)
     runs = {}
@@ -186,7 +186,8 @@ def _bench_objects(cfg) -> dict[str, Any]:
 
 def _campaign(objects: str, attempts: int, upright: int, workers: int) -> dict[str, Any]:
     from rig.campaign.journal import read_journal
-    from rig.campaign.runner import CampaignSpec, run_campaign, worker_start_method
+    from rig.campaign.runner import CampaignSpec, run_campaign
+    from rig.workers import worker_start_method
     start = worker_start_method() if workers > 1 else "in this process"
     with tempfile.TemporaryDirectory() as td:
         spec = CampaignSpec.from_args(objects=objects, attempts=attempts, upright=upright, seed=0,
@@ -211,10 +212,10 @@ def _child_main(results, fn, args) -> None:
 
 def in_child(fn, *args):
     """``fn(*args)`` in a process forked from this one (it inherits the imports, warm), its result; in this
-    process where forking is not safe (:func:`rig.campaign.runner.worker_start_method`). So a campaign that
+    process where forking is not safe (:func:`rig.workers.worker_start_method`). So a campaign that
     runs episodes in its own process (one worker) leaves no GL state behind, and the next comparison's two
     workers fork as ``collect.py run``'s do."""
-    from rig.campaign.runner import worker_start_method
+    from rig.workers import worker_start_method
     if worker_start_method() != "fork":
         return fn(*args)
     ctx = mp.get_context("fork")

@@ -130,7 +130,7 @@ def test_the_pool_keeps_the_streams_level_so_the_workers_end_together():
 
 _START_METHODS = """
 import threading, mujoco
-from rig.campaign.runner import worker_start_method
+from rig.workers import worker_start_method
 print(worker_start_method())
 go = threading.Event()
 t = threading.Thread(target=go.wait)
@@ -151,7 +151,7 @@ def test_workers_are_forked_only_from_a_process_without_threads_or_gl():
     r = subprocess.run([sys.executable, "-c", _START_METHODS], capture_output=True, text=True, env=env,
                        cwd=ROOT, check=True)
     assert r.stdout.split() == ["fork", "spawn", "fork", "spawn"], r.stdout + r.stderr
-    r = subprocess.run([sys.executable, "-c", "from rig.campaign.runner import worker_start_method as w; "
+    r = subprocess.run([sys.executable, "-c", "from rig.workers import worker_start_method as w; "
                         "print(w())"], capture_output=True, text=True, cwd=ROOT, check=True,
                        env={**os.environ, "MUJOCO_GL": "osmesa"})
     assert r.stdout.split() == ["spawn"], r.stdout + r.stderr

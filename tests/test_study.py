@@ -330,7 +330,7 @@ def test_study_workers_stop_at_the_pools_sigterm_under_the_stop_handlers():
     import multiprocessing as mp
     import signal
 
-    from rig.campaign.runner import worker_start_method
+    from rig.workers import worker_start_method
     from rig.signals import stop_on_signals
     from rig.study import train
     with stop_on_signals():

@@ -44,8 +44,6 @@ import multiprocessing as mp
 import os
 import queue
 import signal
-import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -62,6 +60,7 @@ from rig.errors import MAX_SEED, InputError
 from rig.errors import say as warn
 from rig.io.atomic import atomic_write, is_temporary, make_dirs
 from rig.signals import Interrupted, stop_on_signals
+from rig.workers import worker_start_method
 
 __all__ = ["CONFIG", "JOURNAL", "SUMMARY", "CampaignInterrupted", "CampaignSpec", "ObjectJob", "campaign_specs",
            "format_seeds", "mcap_path", "parse_seeds", "read_campaign_config", "read_journal",
@@ -784,21 +783,9 @@ def pick_stream(worker: int, streams: list, active: int, steal: bool):
     return None
 
 
-def worker_start_method() -> str:
-    """How :class:`LocalPool` starts its workers: ``"fork"`` where this process can be forked safely (Linux,
-    one Python thread, no GL display set up: :func:`rig.sensing.camera.gl_initialised`), so that each worker
-    inherits the parent's imports instead of repeating them (about 1 s of a worker's start-up, on the same
-    cores as the parent's checks); otherwise ``"spawn"``, a fresh interpreter. ``collect.py run`` forks (its
-    process never renders); a process that has rendered, such as the benchmark's or a test session's, spawns."""
-    if sys.platform != "linux" or "fork" not in mp.get_all_start_methods() or threading.active_count() > 1:
-        return "spawn"
-    from rig.sensing.camera import gl_initialised
-    return "spawn" if gl_initialised() else "fork"
-
-
 class LocalPool:
     """Local worker processes, started before the campaign is checked so that their start-up overlaps it:
-    forked from this process where that is safe, else spawned (:func:`worker_start_method`).
+    forked from this process where that is safe, else spawned (:func:`rig.workers.worker_start_method`).
 
     :meth:`run` hands them the streams one attempt at a time. Each stream stays sequential (the 80% rule
     needs every earlier outcome); the streams are shared out evenly and a worker takes turns between its own

@@ -404,7 +404,7 @@ def _worker(task: tuple[str, int]):
 
 def _run_tasks(job: _Job, tasks: list[tuple[str, int]], jobs: int):
     """The training runs of one representation, one after the other or ``jobs`` at a time in worker processes:
-    forked where that is safe (:func:`rig.campaign.runner.worker_start_method`: the inputs are inherited, not
+    forked where that is safe (:func:`rig.workers.worker_start_method`: the inputs are inherited, not
     copied), else spawned and sent the job once each (a process with threads of its own, such as Ray's or a
     renderer's, cannot be forked safely)."""
     global _CURRENT_JOB
@@ -412,7 +412,7 @@ def _run_tasks(job: _Job, tasks: list[tuple[str, int]], jobs: int):
         return [_run_task(job, *t) for t in tasks]
     import multiprocessing as mp
 
-    from rig.campaign.runner import worker_start_method
+    from rig.workers import worker_start_method
     ctx = mp.get_context(worker_start_method())
     sent = None if ctx.get_start_method() == "fork" else replace(job, progress=_stderr)
     _CURRENT_JOB = job
