@@ -26,34 +26,51 @@ class Interrupted(KeyboardInterrupt):
         super().__init__(self.signal_name)
 
 
+#: The handlers each active :func:`stop_on_signals` block replaced, outermost first (in the process that entered them).
+_replaced: list[dict[int, object]] = []
+
+
+def _restore_in_child() -> None:
+    """After a fork: the child takes every stop signal as it was before the blocks it inherited (the default ends
+    it, Python's SIGINT handler raises ``KeyboardInterrupt``), and owns none of them."""
+    before: dict[int, object] = {}
+    for old in _replaced:
+        for sig, h in old.items():
+            before.setdefault(sig, h)
+    _replaced.clear()
+    for sig, h in before.items():
+        with contextlib.suppress(ValueError, OSError, TypeError):
+            signal.signal(sig, h if h is not None else signal.SIG_DFL)
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_restore_in_child)
+
+
 @contextlib.contextmanager
 def stop_on_signals() -> Iterator[None]:
     """While the block runs, SIGINT, SIGTERM and SIGHUP raise :class:`Interrupted` (once: later signals are
     ignored while the command cleans up). A signal ignored when the block starts stays ignored (``nohup``). Only
     in the main thread (elsewhere the block runs unchanged).
 
-    Only in the process that entered the block: a process forked inside it (a ``multiprocessing`` worker) inherits
-    the handler, and there a signal takes the path it had before the block (the default ends the process, Python's
-    SIGINT handler raises ``KeyboardInterrupt``). A forked worker that kept "later signals are ignored" would
-    survive its pool's ``terminate`` and hang the join."""
+    Only in the process that entered the block: a process forked inside it (a ``multiprocessing`` worker) starts
+    with the handlers of before the block (:func:`_restore_in_child`). A forked worker that kept "later signals
+    are ignored" would survive its pool's ``terminate`` and hang the join."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     state = {"raised": False}
-    owner_pid = os.getpid()
-    old: dict[int, object] = {}
 
     def handler(signum, frame):
         global last_signal
-        if os.getpid() != owner_pid:
-            _as_before(signum, frame, old.get(signum, signal.SIG_DFL))
-            return
         if state["raised"]:
             return
         state["raised"] = True
         last_signal = signal.Signals(signum).name
         raise Interrupted(signum)
 
+    old: dict[int, object] = {}
+    _replaced.append(old)
     for sig in STOP_SIGNALS:
         try:
             if signal.getsignal(sig) is signal.SIG_IGN:
@@ -64,16 +81,6 @@ def stop_on_signals() -> Iterator[None]:
     try:
         yield
     finally:
+        _replaced[:] = [o for o in _replaced if o is not old]
         for sig, h in old.items():
             signal.signal(sig, h)
-
-
-def _as_before(signum: int, frame, before) -> None:
-    """In a process forked under :func:`stop_on_signals`: the signal takes the disposition it had before the block
-    (``before``): the default is restored and the signal sent again, so the process ends as the signal means; a
-    Python handler (SIGINT's ``KeyboardInterrupt``) is called."""
-    if callable(before):
-        before(signum, frame)
-        return
-    signal.signal(signum, signal.SIG_DFL)
-    os.kill(os.getpid(), signum)

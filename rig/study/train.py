@@ -384,12 +384,9 @@ def _run_task(job: _Job, label: str, f: int) -> tuple[tuple[str, int], tuple[dic
 def _worker_init(threads: int, parent: int, job: _Job | None = None) -> None:
     """A training worker's start: the study's pid, its torch threads and (spawned) the job it was sent.
 
-    A worker dies at the pool's SIGTERM (the default; :func:`rig.signals.stop_on_signals` also gives a forked
-    process the default, this says so in the worker itself) and leaves Ctrl-C to the study's process, which ends
-    the pool."""
+    A worker dies at the pool's SIGTERM (the default: a forked one does not keep the command's stop handlers,
+    :func:`rig.signals.stop_on_signals`) and leaves Ctrl-C to the study's process, which ends the pool."""
     global _PARENT_PID, _CURRENT_JOB
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.signal(signal.SIGHUP, signal.SIG_DFL)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _PARENT_PID = parent
     if job is not None:
