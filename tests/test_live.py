@@ -22,14 +22,13 @@ from rig.io.mcap_reader import read_episode
 from rig.io.topics import TOPICS
 
 
-def _ephemeral_ports() -> tuple[int, int]:
-    """The range the kernel takes a client socket's own port from (Linux's ``ip_local_port_range``)."""
+def _ephemeral_low() -> int:
+    """The lowest port the kernel gives a client socket as its own (Linux's ``ip_local_port_range``)."""
     try:
         with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
-            low, high = (int(v) for v in f.read().split())
-        return low, high
-    except (OSError, ValueError):
-        return 32768, 60999                                     # Linux's default
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768                                            # Linux's default
 
 
 def free_port(n: int = 1) -> int:
@@ -37,7 +36,7 @@ def free_port(n: int = 1) -> int:
     to a port inside that range can be given that very port as its own and connect to itself (TCP's
     simultaneous open), and the server's bind then fails with "address already in use"."""
     import random
-    low = _ephemeral_ports()[0]
+    low = _ephemeral_low()
     start = 10000 if low - n > 11000 else 1024
     rng = random.Random()
     for _ in range(200):
