@@ -122,6 +122,16 @@ def test_a_second_writer_is_refused_naming_the_holder(tmp_path):
         assert sorted(p.name for p in d.iterdir()) == [".lock"]   # nothing written
 
 
+def test_a_fresh_run_into_a_campaign_being_written_names_the_writer(copy):
+    # the writer has written its config already: the refusal still names it (not "use --resume")
+    before = tree(copy)
+    with CampaignLock.acquire(copy):
+        r = collect("run", *ARGS, "--out", copy)
+        refused(r, f"pid {os.getpid()}")
+        assert "being written by another run" in last_line(r.stderr)
+    assert tree(copy) == before
+
+
 def test_a_running_campaign_refuses_writers_and_readers(tmp_path):
     d = tmp_path / "live"
     p = spawn_run(ARGS2, d)

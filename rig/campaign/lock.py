@@ -42,6 +42,11 @@ def _holder_text(pid: int | None) -> str:
     return f"pid {pid}" if pid is not None else "a process whose pid is not yet written"
 
 
+def _busy(what: str, directory: Path, pid: int | None) -> InputError:
+    return InputError(f"{what} {directory}: the campaign is being written by another run ({_holder_text(pid)} "
+                      f"holds {directory / LOCK}); one writer per campaign: wait for it to end or stop it")
+
+
 class CampaignLock:
     """The exclusive lock of one campaign directory, held until :meth:`release` (or the process ends)."""
 
@@ -66,8 +71,7 @@ class CampaignLock:
         except BlockingIOError:
             pid = _pid_in(fd)
             os.close(fd)
-            raise InputError(f"{what} {d}: the campaign is being written by another run ({_holder_text(pid)} "
-                             f"holds {p}); one writer per campaign: wait for it to end or stop it") from None
+            raise _busy(what, d, pid) from None
         except OSError as e:
             os.close(fd)
             raise InputError(f"{what} {d}: cannot lock {p} ({e.strerror})") from None
@@ -118,6 +122,14 @@ def holder(directory: str | os.PathLike) -> int | None | bool:
         return None
     finally:
         os.close(fd)
+
+
+def refuse_if_written(directory: str | os.PathLike, what: str = "--out") -> None:
+    """InputError naming the holder if a run holds the lock of ``directory`` (the refusal :meth:`CampaignLock.acquire`
+    gives), before anything else is said about what the directory holds."""
+    h = holder(directory)
+    if h is not None:
+        raise _busy(what, Path(directory), None if h is True else h)
 
 
 def refuse_if_running(directory: str | os.PathLike, command: str) -> None:

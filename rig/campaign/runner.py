@@ -53,7 +53,7 @@ from rig.behaviour import resume_mismatch, stamp
 from rig.campaign import protocol
 from rig.campaign.journal import (CONFIG, JOURNAL, SUMMARY, JournalAppender, canonical_order, mcap_path,
                                   read_campaign_config, read_journal, read_journal_lines, summarize, write_journal)
-from rig.campaign.lock import LOCK, CampaignLock
+from rig.campaign.lock import LOCK, CampaignLock, refuse_if_written
 from rig.campaign.progress import Progress
 from rig.config import Config, load_config
 from rig.errors import MAX_SEED, InputError
@@ -543,6 +543,7 @@ def open_campaign(spec: CampaignSpec, resume: bool) -> OpenCampaign:
             lock.release()
             raise
     else:
+        refuse_if_written(out)             # a run writing it now: named, as the lock's refusal names it
         _check_fresh_out(out)
         poses = preflight(spec.config, spec.config_source)     # cached per camera: cheap for every seed after the first
         made = make_dirs(out, "--out")
