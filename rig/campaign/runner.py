@@ -336,7 +336,7 @@ def _local_worker(tasks: "mp.Queue", results: "mp.Queue", parent_pid: int, live=
 
     signal.signal(signal.SIGTERM, stop)
     signal.signal(signal.SIGHUP, stop)
-    signal.signal(signal.SIGINT, signal.default_int_handler)   # a forked worker has the parent's handler
+    signal.signal(signal.SIGINT, signal.default_int_handler)   # Ctrl-C raises here even if the parent ignored it
     runners: dict[int, StreamRunner] = {}     # by stream id, least recently used first
     try:
         _die_with_parent(parent_pid)
