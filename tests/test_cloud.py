@@ -235,3 +235,27 @@ def test_pcd_compressed_clouds_and_pcl_colours(tmp_path):
             f"DATA ascii\n0.1  0.2 0.3 {0xFF123456}\n")
     (tmp_path / "alpha.pcd").write_text(text)
     assert read_pcd(tmp_path / "alpha.pcd").colors.tolist() == [[0x12, 0x34, 0x56]]
+
+
+def test_the_neighbour_queries_equal_scipys_exactly():
+    """rig.sensing.neighbours (pykdtree, one thread) gives scipy's cKDTree answer bit for bit: the distances
+    and, for distinct distances, the neighbours and their order; a neighbour missing within the radius is
+    (inf, N)."""
+    from scipy.spatial import cKDTree
+    from rig.sensing.neighbours import NeighbourTree
+    rng = np.random.default_rng(4)
+    support = rng.normal(0.0, 0.05, (20000, 3)) + [0.4, -0.1, 0.05]
+    query = support[rng.choice(len(support), 500, replace=False)] + rng.normal(0, 1e-3, (500, 3))
+    query[:5] = [5.0, 5.0, 5.0]                              # nothing within the radius
+    tree = NeighbourTree(support)
+    for k, radius in ((20, np.inf), (30, 0.01), (1, 0.02)):
+        d, i = tree.query(query, k, radius)
+        ds, is_ = cKDTree(support).query(query, k=k, distance_upper_bound=radius)
+        ds, is_ = ds.reshape(d.shape), is_.reshape(i.shape)
+        assert d.shape == i.shape == (500, k) and i.dtype == np.int64
+        assert np.array_equal(d, ds)
+        assert np.array_equal(i, is_)
+    d, i = tree.query(query[:5], 3, 0.1)
+    assert np.isinf(d).all() and (i == len(support)).all()
+    with pytest.raises(ValueError, match="k = 20001"):
+        tree.query(query, 20001)

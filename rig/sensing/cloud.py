@@ -15,8 +15,8 @@ The steps follow the paper and the dataset repository's processing script (facts
 6. random downsampling to ``cfg.downsample_points`` (1024), only if there are more.
 
 Neighbour searches include the query point itself (as Open3D's, which the dataset used). Everything is
-vectorised numpy + ``scipy.spatial.cKDTree``. An empty result (nothing above the table) is returned as an empty
-:class:`ProcessedCloud`; the caller decides what that means.
+vectorised numpy + exact k-d tree queries (:mod:`rig.sensing.neighbours`). An empty result (nothing above
+the table) is returned as an empty :class:`ProcessedCloud`; the caller decides what that means.
 
 PCD files (a real dataset cloud, the export's) are read and written by :mod:`rig.io.pcd`.
 """
@@ -27,10 +27,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.spatial import cKDTree
-
 from rig.config import CloudConfig
 from rig.errors import InputError
+from rig.sensing.neighbours import NeighbourTree
 
 
 @dataclass(frozen=True)
@@ -132,19 +131,14 @@ def statistical_outliers(points: np.ndarray, k: int, std_ratio: float) -> np.nda
     if n < 3:
         return np.ones(n, dtype=bool)
     k = min(int(k), n)
-    tree = cKDTree(points, balanced_tree=False)      # (built faster; a k-nearest query is exact on any tree)
-    # queried in the tree's leaf order, so that consecutive queries walk the same nodes: the same distances,
-    # ~10% sooner than in the image's order
-    order = tree.indices
-    dist, _ = tree.query(np.take(points, order, axis=0), k=k)
-    mean_d = np.empty(n)
-    mean_d[order] = dist.mean(axis=1) if dist.ndim == 2 else dist
+    dist, _ = NeighbourTree(points).query(points, k)
+    mean_d = dist.mean(axis=1)
     thr = mean_d.mean() + std_ratio * mean_d.std()
     return mean_d <= thr
 
 
-def estimate_normals(query: np.ndarray, support: np.ndarray, radius_m: float, max_neighbours: int,
-                     tree: cKDTree | None = None) -> tuple[np.ndarray, np.ndarray]:
+def estimate_normals(query: np.ndarray, support: np.ndarray, radius_m: float, max_neighbours: int
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """Unoriented unit normals at ``query`` from the at most ``max_neighbours`` points of ``support`` within
     ``radius_m``: the eigenvector of the smallest eigenvalue of the neighbourhood covariance.
 
@@ -154,11 +148,8 @@ def estimate_normals(query: np.ndarray, support: np.ndarray, radius_m: float, ma
     n = query.shape[0]
     if n == 0:
         return np.zeros((0, 3)), np.zeros(0, dtype=bool)
-    tree = cKDTree(support, balanced_tree=False, compact_nodes=False) if tree is None else tree
     k = min(int(max_neighbours), support.shape[0])
-    dist, idx = tree.query(query, k=k, distance_upper_bound=radius_m)
-    if k == 1:
-        dist, idx = dist[:, None], idx[:, None]
+    dist, idx = NeighbourTree(support).query(query, k, radius_m)
     valid = np.isfinite(dist)
     cnt = valid.sum(axis=1)
     safe = np.where(valid, idx, 0)
