@@ -10,7 +10,8 @@ cycle over a few catalogue objects, the calibrated default protocol):
 - ``scan_capture_s``: the scan's capture alone (render + noise + back-projection + preprocessing).
 - ``steps_per_s``: steps per second of the composed rig with the object resting on the table;
   ``machine_speed`` that against :data:`REFERENCE_STEPS_PER_S`, the same figure on the machine the time goals
-  were set on at its usual speed. Shared machines of one kind run 4-5x slower in some hours: a time goal not
+  were set on at its usual speed, under the installed MuJoCo (``mujoco``; a faster MuJoCo is not a faster
+  machine). Shared machines of one kind run 4-5x slower in some hours: a time goal not
   met at a low ``machine_speed`` says little about the rig, while the ratios (episode / floor, two workers /
   one, file size) hold at any speed.
 - ``campaign`` (``--campaign``): the same 40 episodes (4 objects x 10 attempts) as a campaign with 2 and with 1
@@ -51,9 +52,25 @@ GOALS: dict[str, tuple[str, float]] = {   # figure -> (direction, goal)
 }
 BENCH_OBJECTS = ("diced_tomatoes_can", "salt", "soap_box", "bathroom_cleaner")
 #: Steps per second of the composed rig at rest (median over BENCH_OBJECTS) on the 2-core machine the time goals
-#: were set on, at its usual speed (the README's "Speed").
-REFERENCE_STEPS_PER_S = 55_000.0
+#: were set on, at its usual speed (the README's "Speed"), by MuJoCo version (major.minor). The 55k were measured
+#: under MuJoCo 4.1. MuJoCo 4.2 steps the same rig 1.195x as fast on the same machine (four alternating pairs of
+#: 4.1 and 4.2 runs, 1.16-1.20x), so its reference is that much higher: the machine speed measures the machine,
+#: not the physics library's own speed-ups.
+REFERENCE_STEPS_PER_S: dict[str, float] = {"4.1": 55_000.0, "4.2": 65_700.0}
 SLOW_MACHINE = 0.8      # below this share of the reference speed the table says the time goals are not comparable
+
+
+def reference_steps_per_s(version: str | None = None) -> tuple[float, str]:
+    """(the reference steps per second for MuJoCo ``version`` (default: the one installed), the major.minor
+    version it is the reference of): that version's own, else the newest one older than it, else the oldest."""
+    def key(v: str) -> tuple[int, ...]:
+        return tuple(int(x) for x in v.split(".")[:2] if x.isdigit())
+
+    want = key(version or mujoco.__version__)
+    known = sorted(REFERENCE_STEPS_PER_S, key=key)
+    older = [v for v in known if key(v) <= want]
+    use = older[-1] if older else known[0]
+    return REFERENCE_STEPS_PER_S[use], use
 
 
 def steps_per_second(scene, seconds: float = 1.0) -> float:
@@ -136,7 +153,7 @@ def run_bench(episodes: int = 8, object_name: str | None = None, campaign: bool 
     med = statistics.median
     out: dict[str, Any] = {
         "objects_run": names, "episodes": len(walls), "build_s": med(build_s), "steps_per_s": med(sps),
-        "machine_speed": med(sps) / REFERENCE_STEPS_PER_S,
+        "machine_speed": med(sps) / reference_steps_per_s()[0], "mujoco": mujoco.__version__,
         "episode_wall_s": med(walls), "physics_floor_s": med(floors), "sim_time_s": med(sims),
         "overhead_ratio": med(walls) / max(med(floors), 1e-9),
         "record_wall_s": med(recs), "mcap_bytes": int(med(sizes)), "mcap_ratio": med(sizes) / BASELINE_MCAP_BYTES,
@@ -266,11 +283,18 @@ def _bench_full() -> dict[str, Any]:
     return in_child(_campaign, "all", 75, 25, 2)
 
 
+def _speed_line(r: dict[str, Any]) -> str:
+    version = r.get("mujoco", mujoco.__version__)
+    ref, of = reference_steps_per_s(version)
+    own = ".".join(version.split(".")[:2]) == of
+    return (f"machine speed {r['machine_speed']:.2f} of the reference ({ref:.0f} steps/s at rest under MuJoCo {of}"
+            + ("" if own else f"; {version} has no reference of its own") + ", where the time goals were set)")
+
+
 def format_table(r: dict[str, Any]) -> str:
     lines = [f"bench: {r['episodes']} episodes of {', '.join(r['objects_run'])} (model build {r['build_s']:.2f} s, "
              f"{r['steps_per_s']:.0f} steps/s with the object at rest; {r['cpu_count']} cores)",
-             f"machine speed {r['machine_speed']:.2f} of the reference ({REFERENCE_STEPS_PER_S:.0f} steps/s at rest, "
-             f"where the time goals were set)", "",
+             _speed_line(r), "",
              f"{'phase':<12}{'wall s':>10}{'sim s':>10}"]
     for k, v in r["phases"].items():
         lines.append(f"{k:<12}{v:>10.4f}{r['phases_sim_s'].get(k, 0.0):>10.3f}")

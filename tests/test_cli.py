@@ -78,6 +78,22 @@ def test_bench_table_says_when_the_machine_is_too_slow_for_the_time_goals():
     assert "machine speed 1.02 of the reference" in usual and "not comparable" not in usual
 
 
+def test_the_machine_speed_reference_follows_the_mujoco_version():
+    """A faster MuJoCo is not a faster machine: each version is measured against its own reference, a newer
+    one without a reference against the newest older one, and the table says which."""
+    from rig.bench import REFERENCE_STEPS_PER_S, format_table, reference_steps_per_s
+    assert reference_steps_per_s("4.1.0") == (REFERENCE_STEPS_PER_S["4.1"], "4.1")
+    assert reference_steps_per_s("4.2.3") == (REFERENCE_STEPS_PER_S["4.2"], "4.2")
+    assert reference_steps_per_s("4.10.0") == (REFERENCE_STEPS_PER_S["4.2"], "4.2")
+    assert reference_steps_per_s("3.3.0") == (REFERENCE_STEPS_PER_S["4.1"], "4.1")
+    assert REFERENCE_STEPS_PER_S["4.2"] > REFERENCE_STEPS_PER_S["4.1"]
+    r = _bench_result(0.9)
+    r["mujoco"] = "4.2.0"
+    assert "(65700 steps/s at rest under MuJoCo 4.2, where" in format_table(r)
+    r["mujoco"] = "4.3.1"
+    assert "under MuJoCo 4.2; 4.3.1 has no reference of its own" in format_table(r)
+
+
 def test_bench_repeat_needs_campaign_and_a_count():
     r = collect("bench", "--repeat", "3")
     assert r.returncode == 2 and r.stderr.strip().splitlines()[-1] == \
