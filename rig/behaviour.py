@@ -23,9 +23,9 @@ from rig import __version__
 BEHAVIOUR_VERSION = 4
 
 #: The libraries whose numbers are in every episode: physics, linear algebra, IK and its QP solver, image
-#: filters, mesh sampling, and the episode file's encoder.
+#: filters, the cloud's neighbour queries, mesh sampling, and the episode file's encoder.
 NUMERICAL_LIBRARIES = ("mujoco", "numpy", "scipy", "mink", "qpsolvers", "daqp", "opencv-python-headless",
-                       "trimesh", "foxglove-sdk")
+                       "pykdtree", "trimesh", "foxglove-sdk")
 
 
 def library_versions() -> dict[str, str]:
