@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
 from rig.config import CloudConfig
 from rig.errors import InputError
 from rig.sensing.neighbours import NeighbourTree
