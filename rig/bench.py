@@ -11,9 +11,9 @@ cycle over a few catalogue objects, the calibrated default protocol):
 - ``steps_per_s``: steps per second of the composed rig with the object resting on the table;
   ``machine_speed`` that against :data:`REFERENCE_STEPS_PER_S`, the same figure on the machine the time goals
   were set on at its usual speed, under the installed MuJoCo (``mujoco``; a faster MuJoCo is not a faster
-  machine). Shared machines of one kind run 4-5x slower in some hours: a time goal not
-  met at a low ``machine_speed`` says little about the rig, while the ratios (episode / floor, two workers /
-  one, file size) hold at any speed.
+  machine). Shared machines of one kind run 4-5x slower in some hours: a time goal not met at a low
+  ``machine_speed`` says little about the rig, while the ratios (episode / floor, two workers / one, file size)
+  hold at any speed.
 - ``campaign`` (``--campaign``): the same 40 episodes (4 objects x 10 attempts) as a campaign with 2 and with 1
   local workers, MCAP and worker start-up included: episodes per second, the speed-up (one run, the ratio of
   the two), and the 1500-attempt campaign's time it implies on 2 workers. The campaigns run before the
@@ -60,15 +60,17 @@ REFERENCE_STEPS_PER_S: dict[str, float] = {"4.1": 55_000.0, "4.2": 65_700.0}
 SLOW_MACHINE = 0.8      # below this share of the reference speed the table says the time goals are not comparable
 
 
+def _minor(version: str) -> tuple[int, ...]:
+    """(major, minor) of a version string."""
+    return tuple(int(x) for x in version.split(".")[:2] if x.isdigit())
+
+
 def reference_steps_per_s(version: str | None = None) -> tuple[float, str]:
     """(the reference steps per second for MuJoCo ``version`` (default: the one installed), the major.minor
     version it is the reference of): that version's own, else the newest one older than it, else the oldest."""
-    def key(v: str) -> tuple[int, ...]:
-        return tuple(int(x) for x in v.split(".")[:2] if x.isdigit())
-
-    want = key(version or mujoco.__version__)
-    known = sorted(REFERENCE_STEPS_PER_S, key=key)
-    older = [v for v in known if key(v) <= want]
+    want = _minor(version or mujoco.__version__)
+    known = sorted(REFERENCE_STEPS_PER_S, key=_minor)
+    older = [v for v in known if _minor(v) <= want]
     use = older[-1] if older else known[0]
     return REFERENCE_STEPS_PER_S[use], use
 
@@ -286,7 +288,7 @@ def _bench_full() -> dict[str, Any]:
 def _speed_line(r: dict[str, Any]) -> str:
     version = r.get("mujoco", mujoco.__version__)
     ref, of = reference_steps_per_s(version)
-    own = ".".join(version.split(".")[:2]) == of
+    own = _minor(version) == _minor(of)
     return (f"machine speed {r['machine_speed']:.2f} of the reference ({ref:.0f} steps/s at rest under MuJoCo {of}"
             + ("" if own else f"; {version} has no reference of its own") + ", where the time goals were set)")
 
