@@ -10,7 +10,7 @@ from rig.config import Config
 from rig.errors import InputError
 from rig.model.objects import box_object
 from rig.episode.placement import WORKSPACE_X_M, WORKSPACE_Y_M
-from rig.episode.scan_poses import find_scan_poses
+from rig.episode.scan_poses import find_scan_poses, scan_poses_for, tabled_scan_poses
 from rig.model.scene import build_scene
 from rig.frames import make_T
 
@@ -84,6 +84,31 @@ def test_backprojection_uses_the_models_camera_pose(rig):
     top = p[on_box & (p[:, 2] > SIZE[2] - 0.002)]
     assert len(top) > 100
     assert np.abs(top[:, 2] - SIZE[2]).mean() < 1e-3
+
+
+def test_the_committed_scan_poses_are_what_the_search_finds(rig):
+    """rig.episode.scan_table (taken instead of searching) holds the search's answer on this rig; after a
+    change to the arm, the tool stack, the camera defaults or the search: python -m rig.episode.scan_poses."""
+    cfg, _, _, _, found, _ = rig
+    tabled = tabled_scan_poses(cfg.camera)     # noise off: the geometry is the default's, so the table applies
+    assert tabled is not None and len(tabled) == len(found) == 4
+    for t, f in zip(tabled, found):
+        assert (t.index, t.azimuth_deg, t.elevation_deg) == (f.index, f.azimuth_deg, f.elevation_deg)
+        assert t.distance_m == pytest.approx(f.distance_m, abs=1e-12)
+        np.testing.assert_allclose(t.q, f.q, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(t.world_T_optical, f.world_T_optical, rtol=0, atol=1e-12)
+    assert all(np.array_equal(a.q, b.q) for a, b in zip(scan_poses_for(cfg.camera), tabled))
+
+
+def test_another_camera_geometry_searches_its_own_scan_poses():
+    cam = Config().replace(camera={"fx_px": 600.0, "fy_px": 600.0}).camera
+    assert tabled_scan_poses(cam) is None
+    poses = scan_poses_for(cam)
+    assert len(poses) == 4
+    default = tabled_scan_poses(Config().camera)
+    # a shorter focal length sees more: at least one view moves closer to the workspace
+    assert any(p.distance_m < d.distance_m - 1e-9 for p, d in zip(poses, default))
+    assert all(p.distance_m <= d.distance_m + 1e-9 for p, d in zip(poses, default))
 
 
 def test_scan_index_outside_0_to_3_is_refused():

@@ -10,7 +10,10 @@ Each is found once per model by IK on the camera pose (``world_T_optical`` -> ``
 model's fixed ``tcp_T_optical``), searching the viewing distance (and then the elevation) from the preferred
 one until the pose is reachable and every corner of the workspace volume (table to ``VIEW_VOLUME_TOP_M`` above
 it) projects inside the image, within the depth range. They are therefore fixed by the geometry of the rig,
-the same for every episode, and the index is recorded in the episode.
+the same for every episode, and the index is recorded in the episode. For the default camera geometry they are
+a table (:mod:`rig.episode.scan_table`, written by ``python -m rig.episode.scan_poses`` and checked against the
+search by the tests), as the real rig's four viewpoints are taught joint configurations; any other camera
+geometry is searched once per process.
 """
 
 from __future__ import annotations
@@ -84,6 +87,14 @@ class ScanPose:
     azimuth_deg: float
 
 
+def view_world_T_optical(azimuth_deg: float, elevation_deg: float, distance_m: float) -> np.ndarray:
+    """``world_T_optical`` of a camera ``distance_m`` from the workspace centre, in the direction (azimuth,
+    elevation; :data:`SCAN_VIEWS_DEG`), looking at the centre."""
+    a, e = np.radians(azimuth_deg), np.radians(elevation_deg)
+    cam = WORKSPACE_CENTRE_M + distance_m * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+    return look_at_optical(cam, WORKSPACE_CENTRE_M)
+
+
 def find_scan_poses(scene, arm, intr, min_range_m: float, max_range_m: float) -> list[ScanPose]:
     """The four scan poses of this rig (see the module docstring). Raises RuntimeError if one is not found."""
     h_T_opt = tcp_T_optical(scene)
@@ -94,9 +105,7 @@ def find_scan_poses(scene, arm, intr, min_range_m: float, max_range_m: float) ->
         best, best_cost = None, np.inf
         for elev in (elev0, elev0 + 5.0, elev0 - 5.0, elev0 + 10.0, elev0 - 10.0):
             for dist in np.arange(0.55, 0.951, 0.025):
-                a, e = np.radians(az), np.radians(elev)
-                cam = WORKSPACE_CENTRE_M + dist * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
-                w_T_opt = look_at_optical(cam, WORKSPACE_CENTRE_M)
+                w_T_opt = view_world_T_optical(az, elev, dist)
                 if not views_workspace(w_T_opt, intr, min_range_m, max_range_m):
                     continue
                 q = arm.ik(w_T_opt @ opt_T_tcp, q_init=q_seed)
@@ -118,22 +127,46 @@ def find_scan_poses(scene, arm, intr, min_range_m: float, max_range_m: float) ->
 
 _CACHE: dict = {}   # per process: camera settings -> the four scan poses (robot and camera geometry only)
 
+#: The camera settings the search reads (:func:`find_scan_poses`): the intrinsics and the depth range.
+GEOMETRY_FIELDS = ("width_px", "height_px", "fx_px", "fy_px", "cx_px", "cy_px", "min_range_m", "max_range_m")
+
+
+def camera_geometry(camera) -> dict:
+    """The settings of ``camera`` (:class:`rig.config.CameraConfig`) the scan poses depend on."""
+    return {name: getattr(camera, name) for name in GEOMETRY_FIELDS}
+
+
+def tabled_scan_poses(camera) -> list[ScanPose] | None:
+    """The scan poses of :mod:`rig.episode.scan_table` if ``camera`` has the geometry they were found for,
+    else None. The table holds what the search finds on the nominal rig (tests/test_scan.py checks it), so a
+    process need not search for the default camera (about 0.6 s of IK)."""
+    from rig.episode import scan_table
+    if camera_geometry(camera) != scan_table.CAMERA_GEOMETRY:
+        return None
+    return [ScanPose(index=k, q=np.array(q_rad, dtype=float), world_T_optical=view_world_T_optical(az, elev, dist),
+                     distance_m=dist, elevation_deg=elev, azimuth_deg=az)
+            for k, (az, elev, dist, q_rad) in enumerate(scan_table.POSES)]
+
 
 def scan_poses_for(camera, scene=None, arm=None) -> list[ScanPose]:
-    """The four scan poses for these camera settings (:class:`rig.config.CameraConfig`), found once per
-    process (about 2.5 s of IK) and remembered. ``scene``/``arm``: a nominal scene and arm to search with (a
-    bare scene is built if absent). Raises RuntimeError if no pose works (see :func:`find_scan_poses`)."""
+    """The four scan poses for these camera settings (:class:`rig.config.CameraConfig`): the table's for the
+    default camera geometry (:func:`tabled_scan_poses`), else found once per process (about 0.6 s of IK) and
+    remembered. ``scene``/``arm``: a nominal scene and arm to search with (a bare scene is built if absent).
+    Raises RuntimeError if no pose works (see :func:`find_scan_poses`)."""
     if camera not in _CACHE:
-        from rig.sensing.camera import Intrinsics
-        if scene is None:
-            from rig.config import Config
-            from rig.model.scene import build_scene
-            from rig.robot.arm import Arm
-            scene = build_scene(Config(camera=camera))
-            scene.reset()
-            arm = Arm(scene)
-        _CACHE[camera] = find_scan_poses(scene, arm, Intrinsics.from_config(camera), camera.min_range_m,
-                                         camera.max_range_m)
+        poses = tabled_scan_poses(camera)
+        if poses is None:
+            from rig.sensing.camera import Intrinsics
+            if scene is None:
+                from rig.config import Config
+                from rig.model.scene import build_scene
+                from rig.robot.arm import Arm
+                scene = build_scene(Config(camera=camera))
+                scene.reset()
+                arm = Arm(scene)
+            poses = find_scan_poses(scene, arm, Intrinsics.from_config(camera), camera.min_range_m,
+                                    camera.max_range_m)
+        _CACHE[camera] = poses
     return _CACHE[camera]
 
 
@@ -142,3 +175,50 @@ def remember_scan_poses(camera, poses) -> None:
     settings, so that a worker does not search again; the search is deterministic, so they are the same."""
     if poses:
         _CACHE.setdefault(camera, list(poses))
+
+
+def table_source(camera, poses: list[ScanPose]) -> str:
+    """The text of :mod:`rig.episode.scan_table` for ``poses`` found for ``camera``."""
+    def joints(q) -> str:
+        return ", ".join(repr(float(v)) for v in q)
+
+    rows = "\n".join(f"    ({p.azimuth_deg!r}, {p.elevation_deg!r}, {float(p.distance_m)!r},\n"
+                     f"     ({joints(p.q[:3])},\n      {joints(p.q[3:])})),"
+                     for p in poses)
+    geometry = ",\n".join(f"    {k!r}: {v!r}" for k, v in camera_geometry(camera).items())
+    return f'''"""The four scan poses of the default camera geometry, as :func:`rig.episode.scan_poses.find_scan_poses`
+finds them on the nominal rig: written by ``python -m rig.episode.scan_poses``, not by hand.
+
+Regenerate it after a change to the arm, the tool stack, the camera's default geometry or the search;
+tests/test_scan.py fails until then. A process takes these instead of searching (about 0.6 s of IK), as the real
+rig replays four taught viewpoints.
+"""
+
+#: The camera settings the poses were found for (rig.episode.scan_poses.GEOMETRY_FIELDS).
+CAMERA_GEOMETRY = {{
+{geometry},
+}}
+
+#: One row per scan index: (azimuth_deg, elevation_deg, distance_m, the arm's joint angles in rad, shoulder_pan
+#: to wrist_3). The camera pose follows from the first three (rig.episode.scan_poses.view_world_T_optical).
+POSES = (
+{rows}
+)
+'''
+
+
+if __name__ == "__main__":
+    from pathlib import Path
+
+    from rig.config import Config
+    from rig.model.scene import build_scene
+    from rig.robot.arm import Arm
+    from rig.sensing.camera import Intrinsics
+
+    cam = Config().camera
+    scene = build_scene(Config())
+    scene.reset()
+    found = find_scan_poses(scene, Arm(scene), Intrinsics.from_config(cam), cam.min_range_m, cam.max_range_m)
+    out = Path(__file__).with_name("scan_table.py")
+    out.write_text(table_source(cam, found))
+    print(f"wrote {out.name}: {len(found)} scan poses")
