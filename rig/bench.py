@@ -274,11 +274,18 @@ def pair_summary(pairs: list[dict[str, Any]]) -> dict[str, Any]:
 def _bench_campaign(attempts: int = 10, repeat: int = 1) -> dict[str, Any]:
     """The same 40 episodes with 2 and with 1 worker, one after the other, ``repeat`` times: each campaign in a
     process forked from this one (warm), so that the two workers are forked as ``collect.py run``'s are and
-    the one worker runs in its process, as ``run --workers 1`` does. Each pair is one run of each; the figure
-    is the median of the pairs' ratios (:func:`pair_summary`)."""
+    the one worker runs in its process, as ``run --workers 1`` does. Each pair is one run of each, in turn
+    first (:func:`pair_order`); the figure is the median of the pairs' ratios (:func:`pair_summary`)."""
     objects = ",".join(BENCH_OBJECTS)
-    pairs = [{f"workers_{w}": in_child(_campaign, objects, attempts, 3, w) for w in (2, 1)} for _ in range(repeat)]
+    pairs = [{f"workers_{w}": in_child(_campaign, objects, attempts, 3, w) for w in pair_order(k)}
+             for k in range(repeat)]
     return pair_summary(pairs)
+
+
+def pair_order(k: int) -> tuple[int, int]:
+    """The worker counts of pair ``k`` in the order they run: 2 then 1, then 1 then 2, and so on, so that a
+    machine speeding up or slowing down over the pairs does not favour either count."""
+    return (2, 1) if k % 2 == 0 else (1, 2)
 
 
 def _bench_full() -> dict[str, Any]:

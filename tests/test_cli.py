@@ -114,6 +114,15 @@ def test_bench_pairs_are_summarised_by_their_median_ratio():
     assert s["implied_1500_s"] == 1500.0 / 4.0
 
 
+def test_bench_pairs_take_turns_at_which_campaign_runs_first(monkeypatch):
+    import rig.bench as bench
+    runs = []
+    monkeypatch.setattr(bench, "in_child", lambda fn, objects, attempts, upright, w: runs.append(w) or
+                        {"episodes_per_s": float(w)})
+    s = bench._bench_campaign(attempts=1, repeat=3)
+    assert runs == [2, 1, 1, 2, 2, 1] and s["speedups"] == [2.0, 2.0, 2.0]
+
+
 _IN_CHILD = """
 import os, sys
 from rig.bench import in_child
