@@ -102,8 +102,8 @@ def run_bench(episodes: int = 8, object_name: str | None = None, campaign: bool 
     cfg = Config().validate()
     names = resolve_objects(object_name) if object_name else list(BENCH_OBJECTS)
     # the campaigns first, while this process has rendered nothing, so that its workers are forked as those of
-    # `collect.py run` are (rig.workers.worker_start_method); the imports and the scan-pose search
-    # (found once per process) are done before any is timed
+    # `collect.py run` are (rig.workers.worker_start_method); the imports (and the scan-pose search of a camera
+    # without a table: once per process) are done before any is timed
     scan_poses_for(cfg.camera)
     runs = {}
     if full:

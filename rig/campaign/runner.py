@@ -545,7 +545,7 @@ def open_campaign(spec: CampaignSpec, resume: bool) -> OpenCampaign:
     else:
         refuse_if_written(out)             # a run writing it now: named, as the lock's refusal names it
         _check_fresh_out(out)
-        poses = preflight(spec.config, spec.config_source)     # cached per camera: cheap for every seed after the first
+        poses = preflight(spec.config, spec.config_source)     # a table, or searched once per camera and process
         made = make_dirs(out, "--out")
         # refused here, the directory belongs to the run that holds the lock: leave it alone
         lock = CampaignLock.acquire(out, "--out")
@@ -649,7 +649,7 @@ def run_campaigns(specs: list[CampaignSpec], workers: int = 1, backend: str = "l
     with stop_on_signals(), contextlib.ExitStack() as stack:
         pool = None
         if backend == "local" and workers > 1 and n_objects > 1:
-            # started first: the workers' start-up (imports) overlaps the checks and the scan-pose search below
+            # started first: the workers' start-up (imports) overlaps the checks below (and a scan-pose search)
             pool = stack.enter_context(LocalPool(min(workers, n_objects), live))
         root_lock, opened = open_campaigns(specs, resume, None if root is None else Path(root))
         try:
