@@ -155,19 +155,21 @@ def scan_poses_for(camera, scene=None, arm=None) -> list[ScanPose]:
     Raises RuntimeError if no pose works (see :func:`find_scan_poses`)."""
     if camera not in _CACHE:
         poses = tabled_scan_poses(camera)
-        if poses is None:
-            from rig.sensing.camera import Intrinsics
-            if scene is None:
-                from rig.config import Config
-                from rig.model.scene import build_scene
-                from rig.robot.arm import Arm
-                scene = build_scene(Config(camera=camera))
-                scene.reset()
-                arm = Arm(scene)
-            poses = find_scan_poses(scene, arm, Intrinsics.from_config(camera), camera.min_range_m,
-                                    camera.max_range_m)
-        _CACHE[camera] = poses
+        _CACHE[camera] = search_scan_poses(camera, scene, arm) if poses is None else poses
     return _CACHE[camera]
+
+
+def search_scan_poses(camera, scene=None, arm=None) -> list[ScanPose]:
+    """:func:`find_scan_poses` for these camera settings, on ``scene``/``arm`` or on a bare nominal scene."""
+    from rig.sensing.camera import Intrinsics
+    if scene is None:
+        from rig.config import Config
+        from rig.model.scene import build_scene
+        from rig.robot.arm import Arm
+        scene = build_scene(Config(camera=camera))
+        scene.reset()
+        arm = Arm(scene)
+    return find_scan_poses(scene, arm, Intrinsics.from_config(camera), camera.min_range_m, camera.max_range_m)
 
 
 def remember_scan_poses(camera, poses) -> None:
@@ -210,15 +212,10 @@ POSES = (
 if __name__ == "__main__":
     from pathlib import Path
 
-    from rig.config import Config
-    from rig.model.scene import build_scene
-    from rig.robot.arm import Arm
-    from rig.sensing.camera import Intrinsics
+    from rig.config import CameraConfig
 
-    cam = Config().camera
-    scene = build_scene(Config())
-    scene.reset()
-    found = find_scan_poses(scene, Arm(scene), Intrinsics.from_config(cam), cam.min_range_m, cam.max_range_m)
+    cam = CameraConfig()
+    found = search_scan_poses(cam)
     out = Path(__file__).with_name("scan_table.py")
     out.write_text(table_source(cam, found))
     print(f"wrote {out.name}: {len(found)} scan poses")
