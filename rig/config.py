@@ -330,7 +330,7 @@ class Config:
     errors: ErrorsConfig = field(default_factory=ErrorsConfig)
     contact: ContactConfig = field(default_factory=ContactConfig)
 
-    def validate(self) -> "Config":
+    def validate(self) -> Config:
         for sec in fields(self):
             _validate_section(getattr(self, sec.name), sec.name)
         self.camera.validate()
@@ -346,7 +346,7 @@ class Config:
                 raise InputError(f"cloud.{name} = [{lo}, {hi}]: empty interval")
         return self
 
-    def replace(self, **sections: dict[str, Any]) -> "Config":
+    def replace(self, **sections: dict[str, Any]) -> Config:
         """A copy with some fields of some sections changed: ``cfg.replace(gripper={"force_n": 20})``."""
         new = {k: dataclasses.replace(getattr(self, k), **(_preset_values(v) if k == "errors" else v))
                for k, v in sections.items()}

@@ -39,8 +39,9 @@ the whole set as arrays (:class:`rig.study.data.Samples`), which is what the stu
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -64,7 +65,7 @@ class GraspDataset:
 
     @classmethod
     def from_samples(cls, samples, representation: str | None = None,
-                     transform: Callable[[dict], Any] | None = None, seed: int = 0) -> "GraspDataset":
+                     transform: Callable[[dict], Any] | None = None, seed: int = 0) -> GraspDataset:
         """A dataset over samples already loaded (:class:`rig.study.data.Samples`)."""
         self = cls.__new__(cls)
         self._init(samples, representation, transform, seed)
@@ -101,7 +102,7 @@ class GraspDataset:
         """Every sample's label ``success`` or ``stable`` as (M,) float32."""
         return self.samples.label(name)
 
-    def subset(self, indices: Sequence[int] | np.ndarray) -> "GraspDataset":
+    def subset(self, indices: Sequence[int] | np.ndarray) -> GraspDataset:
         """The dataset of these rows, in this order (same representation and transform)."""
         idx = np.asarray(indices, dtype=np.int64).reshape(-1)
         if idx.size and (idx.min() < -len(self) or idx.max() >= len(self)):

@@ -9,7 +9,7 @@ import contextlib
 import os
 import signal
 import threading
-from typing import Iterator
+from collections.abc import Iterator
 
 from rig.errors import Interrupted
 

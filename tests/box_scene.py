@@ -3,14 +3,14 @@ and a camera 0.5 m straight above bare table."""
 
 from __future__ import annotations
 
-import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from rig.sensing.camera import apply_intrinsics, look_at_world_R_optical, mujoco_camera_quat_wxyz
+import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from rig.config import CameraConfig
 from rig.model.objects import attach_object, box_object
+from rig.sensing.camera import apply_intrinsics, look_at_world_R_optical, mujoco_camera_quat_wxyz
 
 BOX_SIZE_M = (0.06, 0.09, 0.12)
 BOX_POS_M = (-0.5, 0.03, 0.0)

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from rig.robot.arm import MAX_JOINT_SPEED_RAD_S, Arm, MotionError
 from rig.errors import InputError
 from rig.frames import make_T, rotation_angle_deg
+from rig.robot.arm import MAX_JOINT_SPEED_RAD_S, Arm, MotionError
 
 
 @pytest.fixture(scope="module")

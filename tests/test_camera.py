@@ -4,20 +4,29 @@ from __future__ import annotations
 
 import dataclasses
 
-import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 import cv2
 import mujoco
 import numpy as np
 import pytest
+from box_scene import BOX_POS_M, BOX_SIZE_M, BOX_YAW_DEG, EYE_M, TOP_HEIGHT_M, box_scene  # noqa: E402,F401
 from scipy.spatial.transform import Rotation
 
-from rig.sensing.camera import (DepthCamera, Intrinsics, apply_intrinsics, backproject, depth_rms_m, depth_to_mm,
-                        look_at_world_R_optical, mujoco_camera_quat_wxyz, world_T_optical, _edge_mask)
+import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from rig.config import CameraConfig, Config, config_from_dict
 from rig.errors import InputError
 from rig.frames import T_from_pos_quat_wxyz, T_inv, make_T
-
-from box_scene import BOX_POS_M, BOX_SIZE_M, BOX_YAW_DEG, EYE_M, TOP_HEIGHT_M, box_scene  # noqa: E402,F401
+from rig.sensing.camera import (
+    DepthCamera,
+    Intrinsics,
+    _edge_mask,
+    apply_intrinsics,
+    backproject,
+    depth_rms_m,
+    depth_to_mm,
+    look_at_world_R_optical,
+    mujoco_camera_quat_wxyz,
+    world_T_optical,
+)
 
 
 def box_sdf_m(points: np.ndarray) -> np.ndarray:

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from rig.campaign.journal import read_journal
-from rig.campaign.check import check_campaign
-from rig.campaign.pool import active_streams, pick_stream
 from conftest import ROOT, children, collect, collect_process, comparable
+
+from rig.campaign.check import check_campaign
+from rig.campaign.journal import read_journal
+from rig.campaign.pool import active_streams, pick_stream
 
 OBJECTS = "diced_tomatoes_can,salt"
 ARGS = ["--objects", OBJECTS, "--attempts", "4", "--upright", "2", "--seed", "5"]

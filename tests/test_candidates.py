@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from rig.grasping.candidates import CandidateError, GraspCandidates, generate_candidates, support_walls, voxelise
 from rig.config import CandidateConfig
+from rig.grasping.candidates import CandidateError, GraspCandidates, generate_candidates, support_walls, voxelise
 
 CFG = CandidateConfig()
 CENTRE_XY = (-0.5, 0.0)

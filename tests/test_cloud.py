@@ -5,20 +5,27 @@ from __future__ import annotations
 import dataclasses
 import struct
 
-import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 import mujoco
 import numpy as np
 import pytest
+from box_scene import BOX_POS_M as _BOX_POS
+from box_scene import BOX_SIZE_M as _BOX_SIZE  # noqa: E402
+from box_scene import BOX_YAW_DEG, box_scene
 from scipy.spatial.transform import Rotation
 
-from rig.sensing.camera import DepthCamera
-from rig.sensing.cloud import (crop_mask, estimate_normals, orient_away_from, preprocess, ransac_plane,
-                               statistical_outliers)
-from rig.io.pcd import read_pcd, write_pcd
+import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from rig.config import CameraConfig, CloudConfig
 from rig.errors import InputError
-
-from box_scene import BOX_SIZE_M as _BOX_SIZE, BOX_POS_M as _BOX_POS, BOX_YAW_DEG, box_scene  # noqa: E402
+from rig.io.pcd import read_pcd, write_pcd
+from rig.sensing.camera import DepthCamera
+from rig.sensing.cloud import (
+    crop_mask,
+    estimate_normals,
+    orient_away_from,
+    preprocess,
+    ransac_plane,
+    statistical_outliers,
+)
 
 BOX_SIZE_M = np.array(_BOX_SIZE)
 BOX_POS_M = np.array(_BOX_POS)
@@ -190,8 +197,8 @@ def test_pcd_other_writers_layouts(tmp_path):
     xyz = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]], np.float32)
     raw = xyz.T.copy().tobytes()                             # x x x y y y z z z
     comp = b"".join(bytes([len(raw[i:i + 32]) - 1]) + raw[i:i + 32] for i in range(0, len(raw), 32))
-    header = ("VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\n"
-              "DATA binary_compressed\n").encode()
+    header = (b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 3\nHEIGHT 1\nPOINTS 3\n"
+              b"DATA binary_compressed\n")
     (tmp_path / "comp.pcd").write_bytes(header + struct.pack("<II", len(comp), len(raw)) + comp)
     assert np.array_equal(read_pcd(tmp_path / "comp.pcd").points, xyz)
     # an LZF back reference (overlapping copy): "abc" then 6 bytes from offset 3 back, as three U1 fields
@@ -242,6 +249,7 @@ def test_the_neighbour_queries_equal_scipys_exactly():
     and, for distinct distances, the neighbours and their order; a neighbour missing within the radius is
     (inf, N)."""
     from scipy.spatial import cKDTree
+
     from rig.sensing.neighbours import NeighbourTree
     rng = np.random.default_rng(4)
     support = rng.normal(0.0, 0.05, (20000, 3)) + [0.4, -0.1, 0.05]

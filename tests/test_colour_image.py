@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import colorsys
 
-import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 import mujoco
 import numpy as np
 import pytest
 
+import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from rig.config import load_config
 from rig.episode.runner import EpisodeRunner
 from rig.sensing.camera import SRGB_ENCODE_U8, linear_to_srgb, srgb_to_linear

@@ -2,11 +2,10 @@
 
 
 import pytest
+from conftest import collect
 
 from rig.config import Config, config_from_dict, config_from_toml, load_config
 from rig.errors import InputError
-from conftest import collect
-
 
 
 def test_defaults_are_the_papers_protocol():

@@ -4,12 +4,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import collect
 
 from rig.config import Config
 from rig.episode.runner import EpisodeRunner
 from rig.frames import make_T
-from conftest import collect
-
 
 # a top-down grasp frame: approach (x) straight down, closing (z) along world x, y = z cross x
 TOP_DOWN_R = np.column_stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])

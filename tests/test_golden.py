@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from golden import BEHAVIOUR_VERSION, GOLDEN, fingerprint, library_versions
 
 

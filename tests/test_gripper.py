@@ -9,13 +9,13 @@ import mujoco
 import numpy as np
 import pytest
 
-from rig.robot.arm import Arm
 from rig.config import Config
 from rig.errors import InputError
-from rig.robot.gripper import Gripper, GripperGeometry, set_parallel_pose
+from rig.frames import T_inv, make_T, mat_to_quat_wxyz
 from rig.model.objects import box_object
 from rig.model.scene import build_scene
-from rig.frames import T_inv, make_T, mat_to_quat_wxyz
+from rig.robot.arm import Arm
+from rig.robot.gripper import Gripper, GripperGeometry, set_parallel_pose
 
 GRIPPER_XML = Path(__file__).resolve().parent.parent / "assets" / "ur5_robotiq" / "2f85.xml"
 

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import ROOT, children, collect, comparable, default_signals, last_line, refused, tree
 
 from rig.campaign import protocol
 from rig.campaign.check import check_campaign
@@ -20,7 +21,6 @@ from rig.campaign.journal import read_journal
 from rig.campaign.lock import CampaignLock
 from rig.config import config_from_dict
 from rig.errors import InputError
-from conftest import ROOT, children, collect, comparable, default_signals, last_line, refused, tree
 
 ARGS = ["--objects", "salt", "--attempts", "3", "--upright", "1", "--seed", "5"]
 ARGS2 = ["--objects", "salt,soap_box", "--attempts", "4", "--upright", "2", "--seed", "5"]

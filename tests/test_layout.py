@@ -210,6 +210,7 @@ def test_depth_colormap_settings_apply_to_the_depth_encoding(layout):
                  if c.get("imageMode", {}).get("imageTopic") == topics.TOPIC_DEPTH)["imageMode"]
     assert depth["colorMode"] == "colormap" and 0 < depth["maxValue"] <= 65535
     import mujoco
+
     from rig.episode.streams import EpisodeStreams
     from rig.io.episode_messages import EpisodeEncoder
     fields = {f: None for f in EpisodeStreams.__dataclass_fields__}

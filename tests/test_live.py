@@ -11,9 +11,9 @@ import time
 from collections import defaultdict
 
 import pytest
-
 from conftest import collect
 from viewer_model import WebSocketClient
+
 from rig.io import live as live_mod
 from rig.io.live import LiveOptions, LiveServer
 from rig.io.mcap_reader import read_episode

@@ -10,7 +10,7 @@ import pytest
 
 from rig.config import Config
 from rig.model.objects import catalog, load_object
-from rig.model.scene import GRIPPER_XML, RIG_XML, UR5_XML, quiet_mujoco, build_scene
+from rig.model.scene import GRIPPER_XML, RIG_XML, UR5_XML, build_scene, quiet_mujoco
 
 WARNINGS = [w for name, w in mujoco.mjtWarning.__members__.items() if name != "mjNWARNING"]
 

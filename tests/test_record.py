@@ -9,28 +9,28 @@ import subprocess
 from pathlib import Path
 
 import cv2
+import foxglove
 import mujoco
 import numpy as np
 import pytest
+from conftest import ROOT, node_checker
+from foxglove.messages import Log, Timestamp
 from scipy.spatial.transform import Rotation
 
-import foxglove
-from foxglove.messages import Log, Timestamp
 from rig import atomic
-from rig.io import mcap_writer as rec
-from rig.errors import InputError
 from rig.config import CloudConfig
-from rig.io.mcap_reader import EpisodeMessage, crop_config, read_episode, read_scan_streams
-from rig.model.objects import attach_object, box_object
-from rig.io.episode_record import metadata_strings
 from rig.episode.streams import EpisodeStreams
+from rig.errors import InputError
+from rig.frames import make_T, pose_dict, quat_wxyz_to_mat, world_T_optical_from_camera, xyzw_to_wxyz
+from rig.io import mcap_writer as rec
+from rig.io.episode_record import metadata_strings
+from rig.io.mcap_reader import EpisodeMessage, crop_config, read_episode, read_scan_streams
 from rig.io.mcap_writer import write_episode_mcap
 from rig.io.scene_geometry import frame_names, scene_geometry
 from rig.io.topics import OPTICAL_FRAME, TOPICS
-from rig.frames import make_T, pose_dict, quat_wxyz_to_mat, world_T_optical_from_camera, xyzw_to_wxyz
+from rig.model.objects import attach_object, box_object
 from rig.sensing.camera import Intrinsics, backproject
 from rig.sensing.cloud import crop_mask
-from conftest import ROOT, node_checker
 
 CHECKER_DIR = ROOT / ".ci" / "mcap_check"
 

@@ -5,11 +5,11 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from conftest import collect, node_checker
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
 from rig.io.mcap_reader import read_episode
-from conftest import collect, node_checker
 
 TOPICS = {"/tf", "/tf_static", "/scene", "/camera/color/image", "/camera/depth/image", "/camera/color/camera_info",
           "/camera/depth/camera_info", "/scan/points", "/grasp/candidates", "/grasp/selected", "/episode/phase",

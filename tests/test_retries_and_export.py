@@ -9,12 +9,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import collect
 
 from rig.campaign import protocol
 from rig.campaign.check import check_campaign
 from rig.campaign.journal import read_journal
 from rig.episode.context import EpisodeInvalid
-from conftest import collect
 
 SEED, OBJECT, OBJECT_ID = 5, "salt", 19
 ARGS = ["--objects", OBJECT, "--attempts", "3", "--upright", "1", "--seed", str(SEED), "--no-progress"]
@@ -150,7 +150,7 @@ def test_the_export_reads_the_way_the_datasets_loaders_read_it(retried, tmp_path
     for obj in [OBJECT_ID]:
         for grasp in range(attempts):
             data_dir = {k: directory + folder + str(obj) + "/" + str(grasp) for k, folder in folders.items()}
-            with open(data_dir["json"], "r") as json_file:
+            with open(data_dir["json"]) as json_file:
                 doc = json.load(json_file)
             assert set(doc) == {"object_id", "translation", "rotation", "camera_info", "grasp_pose", "robot_pose",
                                 "success", "stable_success"}

@@ -7,12 +7,12 @@ import shutil
 from pathlib import Path
 
 import pytest
+from conftest import ROOT, collect, collect_process, comparable, default_signals, refused, tree
 
 from rig.campaign.check import check_campaign
 from rig.campaign.journal import read_journal
 from rig.campaign.spec import format_seeds, parse_seeds
 from rig.errors import InputError
-from conftest import ROOT, collect, collect_process, comparable, default_signals, refused, tree
 
 TINY = ["--objects", "salt,soap_box", "--attempts", "2", "--upright", "1"]
 ONE = ["--objects", "salt", "--attempts", "2", "--upright", "1"]

@@ -4,15 +4,15 @@ import mujoco
 import numpy as np
 import pytest
 
-from rig.robot.arm import Arm
-from rig.sensing.camera import DepthCamera, Intrinsics, backproject, world_T_optical
 from rig.config import Config
-from rig.errors import InputError
-from rig.model.objects import box_object
 from rig.episode.placement import WORKSPACE_X_M, WORKSPACE_Y_M
 from rig.episode.scan_poses import find_scan_poses, scan_poses_for, tabled_scan_poses
-from rig.model.scene import build_scene
+from rig.errors import InputError
 from rig.frames import make_T
+from rig.model.objects import box_object
+from rig.model.scene import build_scene
+from rig.robot.arm import Arm
+from rig.sensing.camera import DepthCamera, Intrinsics, backproject, world_T_optical
 
 SIZE = (0.06, 0.06, 0.12)
 

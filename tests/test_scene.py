@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from rig.config import Config
-from rig.model.objects import box_object
-from rig.model.scene import (ARM_JOINTS, GRIPPER_XML, RIG_XML, UR5_XML, quiet_mujoco, build_scene)
 from rig.frames import T_inv, make_T
+from rig.model.objects import box_object
+from rig.model.scene import ARM_JOINTS, GRIPPER_XML, RIG_XML, UR5_XML, build_scene, quiet_mujoco
 from rig.robot.gripper import set_parallel_pose
 
 WORKSPACE_X = (-0.7, -0.3)      # facts §2

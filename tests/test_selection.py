@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from rig.grasping.candidates import GraspCandidates
 from rig.config import ProtocolConfig
 from rig.errors import InputError
-from rig.grasping.selection import Selection, choose_pool, perturb, pool_ranks, select_grasp
 from rig.frames import rotation_angle_deg
+from rig.grasping.candidates import GraspCandidates
+from rig.grasping.selection import Selection, choose_pool, perturb, pool_ranks, select_grasp
 
 PROTO = ProtocolConfig()
 

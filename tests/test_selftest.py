@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 
 from conftest import collect
+
 from rig.campaign.check import check_campaign
 from rig.campaign.journal import JOURNAL, mcap_path, read_journal
 from rig.campaign.selftest import pick_episode, rerun_problems

@@ -14,16 +14,17 @@ import pytest
 
 pytest.importorskip("torch")
 
+from conftest import collect_process  # noqa: E402
+
 from rig.campaign.journal import read_journal  # noqa: E402
 from rig.campaign.runner import run_campaign  # noqa: E402
 from rig.campaign.spec import CampaignSpec  # noqa: E402
 from rig.cli import main  # noqa: E402
 from rig.errors import InputError  # noqa: E402
-from rig.study import REPRESENTATIONS, REPRESENTATION_TITLES  # noqa: E402
+from rig.study import REPRESENTATION_TITLES, REPRESENTATIONS  # noqa: E402
 from rig.study.data import load_samples  # noqa: E402
 from rig.study.representations import build_inputs, gripper_cloud, to_grasp_frame  # noqa: E402
 
-from conftest import collect_process  # noqa: E402
 OBJECTS = {7: "diced_tomatoes_can", 19: "salt"}
 QUICK = ["--epochs", "1", "--folds", "2", "--width", "small", "--points", "256", "--threads", "1"]
 
@@ -319,6 +320,7 @@ def test_folds_are_stratified_and_seeded(campaign, cache):
 
 def test_device_selection():
     import torch
+
     from rig.study.train import select_device
     assert select_device("cpu").type == "cpu"
     assert select_device("auto").type in ("cpu", "cuda", "mps")
@@ -332,9 +334,9 @@ def test_study_workers_stop_at_the_pools_sigterm_under_the_stop_handlers():
     import multiprocessing as mp
     import signal
 
-    from rig.workers import worker_start_method
     from rig.signals import stop_on_signals
     from rig.study import train
+    from rig.workers import worker_start_method
     with stop_on_signals():
         ctx = mp.get_context(worker_start_method())
         with ctx.Pool(1, initializer=train._worker_init, initargs=(1, os.getpid(), None)) as pool:

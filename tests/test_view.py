@@ -7,10 +7,10 @@ import sys
 import types
 
 import pytest
+from conftest import collect
 
 import rig.env
 import rig.view
-from conftest import collect
 
 
 def test_display_problem_reads_the_environment_only():

@@ -9,15 +9,15 @@ import json
 
 import jsonschema
 import pytest
-
 from conftest import collect
+from test_live import free_port
+from viewer_model import LichtblickClient, file_problems, lichtblick_schema_problems
+
 from rig.episode.record import EpisodeRecord
 from rig.io import live as live_mod
 from rig.io.episode_record import ALWAYS_SET, RESULT_JSON_SCHEMA
 from rig.io.mcap_reader import read_episode
 from rig.io.topics import TOPIC_RESULT, TOPICS
-from test_live import free_port
-from viewer_model import LichtblickClient, file_problems, lichtblick_schema_problems
 
 VALIDATOR = jsonschema.Draft202012Validator(RESULT_JSON_SCHEMA)
 

@@ -25,7 +25,7 @@ import json
 import struct
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 #: The schemas Lichtblick knows without an advertisement (its basicDatatypes hold Foxglove's schemas).
 BUILT_IN_PREFIX = "foxglove."
@@ -164,7 +164,7 @@ class WebSocketClient(threading.Thread):
             while not self._halt.is_set() and time.monotonic() < deadline:
                 try:
                     raw = await asyncio.wait_for(ws.recv(), 0.2)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     continue
                 except websockets.ConnectionClosed:
                     return

@@ -45,12 +45,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from rig.atomic import atomic_dir, make_dirs
 from rig.campaign.check import episode_problem, readable_campaign
 from rig.campaign.journal import mcap_path
 from rig.episode.context import draw_generators
 from rig.errors import InputError
 from rig.frames import OPTICAL_R_CAMERA_LINK, T_from_pose_dict, mat_to_quat_wxyz, wxyz_to_xyzw
-from rig.atomic import atomic_dir, make_dirs
 from rig.io.mcap_reader import read_episode, scan_streams
 from rig.io.pcd import write_pcd
 from rig.sensing.camera import Intrinsics

@@ -21,10 +21,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from rig.atomic import atomic_write
 from rig.config import Config, config_from_dict, read_toml_text
 from rig.episode.record import IDENTITY_KEYS, EpisodeRecord
 from rig.errors import InputError
-from rig.atomic import atomic_write
 
 JOURNAL = "episodes.jsonl"
 SUMMARY = "summary.json"
@@ -208,7 +208,7 @@ class JournalAppender:
     def close(self) -> None:
         self._f.close()
 
-    def __enter__(self) -> "JournalAppender":
+    def __enter__(self) -> JournalAppender:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

@@ -55,7 +55,7 @@ class CampaignLock:
         self._fd: int | None = fd
 
     @classmethod
-    def acquire(cls, directory: str | os.PathLike, what: str = "--out") -> "CampaignLock":
+    def acquire(cls, directory: str | os.PathLike, what: str = "--out") -> CampaignLock:
         """Lock ``directory`` (which must exist) for writing; InputError naming the holder if another
         process has it."""
         d = Path(directory)
@@ -95,7 +95,7 @@ class CampaignLock:
             os.close(self._fd)
             self._fd = None
 
-    def __enter__(self) -> "CampaignLock":
+    def __enter__(self) -> CampaignLock:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -9,13 +9,13 @@ yields again (a stream is deterministic); a stream that raises stops the run, an
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
+from rig.atomic import atomic_write
 from rig.campaign.journal import mcap_path
 from rig.campaign.ray_env import dependency_versions, mismatch_text, task_env, worker_report
 from rig.campaign.stream import ObjectJob, run_object_job
-from rig.atomic import atomic_write
 
 __all__ = ["object_stream", "run_ray"]
 

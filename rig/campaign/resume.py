@@ -20,6 +20,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from rig.atomic import atomic_write, is_temporary, make_dirs
 from rig.behaviour import resume_mismatch
 from rig.campaign import protocol
 from rig.campaign.check import EXHAUSTED, comparable, file_problem, record_problems
@@ -31,7 +32,6 @@ from rig.config import Config
 from rig.episode.scan_poses import scan_poses_for
 from rig.errors import InputError
 from rig.errors import say as warn
-from rig.atomic import atomic_write, is_temporary, make_dirs
 
 __all__ = ["OpenCampaign", "open_campaign", "open_campaigns", "preflight", "remove_stale_temporaries",
            "verified_records"]

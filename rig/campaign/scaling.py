@@ -31,8 +31,9 @@ import shutil
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from rig.campaign.check import comparable
 from rig.campaign.journal import JOURNAL, mcap_path, read_journal

@@ -10,9 +10,9 @@ pool (:mod:`rig.campaign.pool`) and the Ray backend (:mod:`rig.campaign.ray_back
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 from rig.campaign import protocol
 from rig.campaign.journal import mcap_path

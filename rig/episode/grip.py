@@ -16,8 +16,8 @@ the contacts again (:meth:`GripMonitor.subscribe`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import mujoco
 

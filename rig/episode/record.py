@@ -115,7 +115,7 @@ class EpisodeRecord:
         return out
 
     @classmethod
-    def from_json(cls, data: Any, where: str = "record") -> "EpisodeRecord":
+    def from_json(cls, data: Any, where: str = "record") -> EpisodeRecord:
         """A record from its JSON form, every field type-checked; InputError naming the first bad field.
 
         The contract's keys must all be present; other keys may be missing (older files) and unknown keys
@@ -136,7 +136,7 @@ class EpisodeRecord:
                 raise InputError(f"{where}: {name} = {value!r} is not a {known[name].metadata['kind']}")
         return cls(**data)
 
-    def replace(self, **changes: Any) -> "EpisodeRecord":
+    def replace(self, **changes: Any) -> EpisodeRecord:
         return dataclasses.replace(self, **changes)
 
 

@@ -21,8 +21,8 @@ one permutation of the pool, then per tried pick (bottom pool) three position an
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from scipy.spatial.transform import Rotation

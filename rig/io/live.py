@@ -89,7 +89,7 @@ class LiveOptions:
     speed: float = 1.0       # sim s per wall s; 0 = as fast as the simulation runs
     wait_s: float = 5.0      # before the first episode, wait this long for a viewer to subscribe
 
-    def for_worker(self, k: int) -> "LiveOptions":
+    def for_worker(self, k: int) -> LiveOptions:
         """The options of local campaign worker ``k`` (port + k)."""
         return replace(self, port=self.port + int(k))
 
@@ -137,7 +137,7 @@ def check_live_options(host: str, port: int, speed: float, ports: int = 1) -> Li
 class _Listener:
     """The server's callbacks (every method of ``foxglove.websocket.ServerListener`` that the SDK calls)."""
 
-    def __init__(self, server: "LiveServer"):
+    def __init__(self, server: LiveServer):
         self._server = server
 
     def on_subscribe(self, client, channel) -> None:

@@ -21,9 +21,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import mujoco
-
 import foxglove
+import mujoco
 from foxglove import Channel, Context, Schema
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 from foxglove.messages import (
@@ -43,9 +42,23 @@ from rig.io.episode_messages import EpisodeEncoder, candidate_marker_m
 from rig.io.episode_record import RESULT_JSON_SCHEMA, metadata_strings
 from rig.io.sdk_errors import raise_write_errors
 from rig.io.topics import (
-    CONFIG_ATTACHMENT, CONFIG_MEDIA_TYPE, METADATA_NAME, RESULT_SCHEMA_NAME, TOPIC_CANDIDATES, TOPIC_COLOR,
-    TOPIC_COLOR_INFO, TOPIC_DEPTH, TOPIC_DEPTH_INFO, TOPIC_PHASE, TOPIC_POINTS, TOPIC_RESULT, TOPIC_SCENE,
-    TOPIC_SELECTED, TOPIC_TF, TOPIC_TF_STATIC, TOPICS,
+    CONFIG_ATTACHMENT,
+    CONFIG_MEDIA_TYPE,
+    METADATA_NAME,
+    RESULT_SCHEMA_NAME,
+    TOPIC_CANDIDATES,
+    TOPIC_COLOR,
+    TOPIC_COLOR_INFO,
+    TOPIC_DEPTH,
+    TOPIC_DEPTH_INFO,
+    TOPIC_PHASE,
+    TOPIC_POINTS,
+    TOPIC_RESULT,
+    TOPIC_SCENE,
+    TOPIC_SELECTED,
+    TOPIC_TF,
+    TOPIC_TF_STATIC,
+    TOPICS,
 )
 
 __all__ = ["candidate_marker_m", "channel_schemas", "forget_channel", "write_episode_mcap"]

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 from pypcd4 import Encoding, MetaData, PointCloud
 
-from rig.errors import InputError
 from rig.atomic import atomic_path
+from rig.errors import InputError
 from rig.sensing.cloud import as_points
 
 _PACKED_COLOUR_FIELDS = ("rgb", "rgba")

@@ -14,7 +14,7 @@ import contextlib
 import errno
 import logging
 import re
-from typing import Iterator
+from collections.abc import Iterator
 
 SDK_LOGGER = "foxglove.log_sink_set"
 _OS_ERROR = re.compile(r"code: (\d+)(?:.*?message: \"([^\"]*)\")?")

@@ -97,7 +97,7 @@ class FrameTree:
 
     @classmethod
     def from_model(cls, model: mujoco.MjModel, camera: str | None = None,
-                   sites: tuple[str, ...] = ()) -> "FrameTree":
+                   sites: tuple[str, ...] = ()) -> FrameTree:
         """The tree of ``model``; ``camera``: the MuJoCo camera (fixed to its body) whose optical frame is
         published; ``sites``: named sites published as fixed frames. ValueError if one is missing or a frame
         name is used twice."""

@@ -25,9 +25,9 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
 from rig.errors import InputError
+from rig.frames import T_inv, make_T, mat_to_quat_wxyz, world_T_optical_from_camera
 from rig.model import specs
 from rig.model.scene import ARM_JOINTS, CAMERA, TCP_SITE, UR5_XML, Scene
-from rig.frames import T_inv, make_T, mat_to_quat_wxyz, world_T_optical_from_camera
 
 MAX_JOINT_SPEED_RAD_S = specs.UR5_MAX_JOINT_SPEED_RAD_S      # UR5 CB3 joint speed limit (facts §3)
 DEFAULT_JOINT_SPEED_RAD_S = specs.URSCRIPT_MOVEJ_SPEED_RAD_S  # URScript movej defaults (facts §3)

@@ -74,7 +74,7 @@ class GripperGeometry:
     parallel_pad_lead_m: tuple = ()
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel) -> "GripperGeometry":
+    def from_model(cls, model: mujoco.MjModel) -> GripperGeometry:
         act = model.actuator(GRIPPER_ACTUATOR)
         # force = gain * ctrl + kp_bias * length + ...: the target length falls by stroke over ctrl 0..255
         stroke = -float(act.gainprm[0]) * POSITION_RANGE[1] / -float(act.biasprm[1])
@@ -94,7 +94,7 @@ class GripperGeometry:
 
     @classmethod
     @functools.lru_cache(maxsize=1)
-    def nominal(cls) -> "GripperGeometry":
+    def nominal(cls) -> GripperGeometry:
         """The geometry of ``2f85.xml`` on its own (for code that has no compiled rig at hand)."""
         return cls.from_model(mujoco.MjModel.from_xml_path(str(GRIPPER_XML)))
 

@@ -19,8 +19,9 @@ import math
 import os
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -98,12 +99,12 @@ class Intrinsics:
     cy: float
 
     @classmethod
-    def from_config(cls, cfg: CameraConfig) -> "Intrinsics":
+    def from_config(cls, cfg: CameraConfig) -> Intrinsics:
         return cls(int(cfg.width_px), int(cfg.height_px), float(cfg.fx_px), float(cfg.fy_px),
                    float(cfg.cx_px), float(cfg.cy_px))
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, camera_id: int) -> "Intrinsics":
+    def from_model(cls, model: mujoco.MjModel, camera_id: int) -> Intrinsics:
         """The intrinsics a compiled camera renders with at its own ``resolution`` (inverse of apply_intrinsics).
 
         Cameras without ``sensor_size`` use ``fovy`` (square pixels, centred principal point).

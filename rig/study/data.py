@@ -38,9 +38,10 @@ import hashlib
 import json
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -115,7 +116,7 @@ class Samples:
                 "meta": np.frombuffer(json.dumps(meta).encode("utf-8"), dtype=np.uint8)}
 
     @classmethod
-    def from_npz(cls, z) -> "Samples":
+    def from_npz(cls, z) -> Samples:
         meta = json.loads(bytes(z["meta"]).decode("utf-8"))
         if meta.get("version") != CACHE_VERSION:
             raise ValueError("cache version")

@@ -23,9 +23,10 @@ import os
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -291,7 +292,7 @@ class StudySpec:
     def mode(self) -> str:
         return "cv" if self.source is not None else "train_test"
 
-    def validate(self) -> "StudySpec":
+    def validate(self) -> StudySpec:
         check_sources(self.source, self.train, self.test)
         if self.epochs < 1:
             raise InputError(f"--epochs {self.epochs}: at least 1")
@@ -341,7 +342,7 @@ class _Job:
     train_s: Samples
     test_s: Samples
     splits: list
-    spec: "StudySpec"
+    spec: StudySpec
     net: NetSpec
     device: torch.device
     progress: Callable[[str], None]

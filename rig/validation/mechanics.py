@@ -38,8 +38,8 @@ import trimesh
 from rig.config import PhysicsConfig
 from rig.model.scene import GRIPPER_ACTUATOR, GRIPPER_TENDON, GRIPPER_XML, PAD_BODIES, apply_physics, quiet_mujoco
 from rig.robot.contact import uniform_mean_radius_m
-from rig.validation import args
 from rig.robot.gripper import GripperGeometry
+from rig.validation import args
 
 SLIDE_SPEED_M_S = 0.005
 SLIDE_RATE_RAD_S = 0.087          # 5 deg/s

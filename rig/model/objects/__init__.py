@@ -29,13 +29,21 @@ The names below are the package's interface; the rest of the rig imports them fr
 from __future__ import annotations
 
 from rig.model.objects.build import GENERATED_HULLS, IMPORTED_HULLS, build_object, build_objects
-from rig.model.objects.catalog import (CATALOG_FILE, DEFAULT_FRICTION, DEFAULT_RGB, IMPORTED_FILE, OBJECTS_DIR,
-                                       catalog, list_objects_json, objects_table, resolve_objects)
+from rig.model.objects.catalog import (
+                                       CATALOG_FILE,
+                                       DEFAULT_FRICTION,
+                                       DEFAULT_RGB,
+                                       IMPORTED_FILE,
+                                       OBJECTS_DIR,
+                                       catalog,
+                                       list_objects_json,
+                                       objects_table,
+                                       resolve_objects,
+)
 from rig.model.objects.folder import HULLS_FILE, META_FILE, VISUAL_FILE
 from rig.model.objects.importer import import_mesh
 from rig.model.objects.load import clear_cache, load_object
-from rig.model.objects.model import (OBJECT_BODY, OBJECT_JOINT, ObjectModel, attach_object, box_object,
-                                     mass_properties)
+from rig.model.objects.model import OBJECT_BODY, OBJECT_JOINT, ObjectModel, attach_object, box_object, mass_properties
 from rig.model.objects.recipes import RECIPES, generate_shape
 
 __all__ = [

@@ -20,8 +20,7 @@ import trimesh
 
 import rig.model.objects.meshio as meshio
 from rig.model.objects.catalog import DEFAULT_RGB, catalog_entries, objects_path, resolve_objects
-from rig.model.objects.folder import (HULLS_FILE, META_FILE, VISUAL_FILE, hulls_npz_bytes, read_meta,
-                                      write_folder)
+from rig.model.objects.folder import HULLS_FILE, META_FILE, VISUAL_FILE, hulls_npz_bytes, read_meta, write_folder
 from rig.model.objects.hulls import HullSettings, convex_decomposition, hull_fit_mm
 from rig.model.objects.load import clear_cache
 from rig.model.objects.model import mass_properties

@@ -18,12 +18,21 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from rig.errors import InputError
-from rig.atomic import atomic_write
 import rig.model.objects.meshio as meshio
+from rig.atomic import atomic_write
+from rig.errors import InputError
 from rig.model.objects.build import IMPORTED_HULLS, object_files
-from rig.model.objects.catalog import (DEFAULT_FRICTION, DEFAULT_MATERIAL, DEFAULT_RGB, IMPORTED_FILE,
-                                       catalog_entries, check_material, check_name, objects_path, read_toml)
+from rig.model.objects.catalog import (
+    DEFAULT_FRICTION,
+    DEFAULT_MATERIAL,
+    DEFAULT_RGB,
+    IMPORTED_FILE,
+    catalog_entries,
+    check_material,
+    check_name,
+    objects_path,
+    read_toml,
+)
 from rig.model.objects.folder import META_FILE, write_folder
 from rig.model.objects.hulls import convex_decomposition
 from rig.model.objects.load import clear_cache

@@ -13,14 +13,14 @@ from pathlib import Path
 
 import numpy as np
 
-from rig.errors import InputError
 import rig.model.objects.meshio as meshio
+from rig.errors import InputError
 from rig.model.objects.catalog import DEFAULT_RGB, find_entry, objects_path, resolve_objects
 from rig.model.objects.folder import HULLS_FILE, META_FILE, VISUAL_FILE, read_hulls
 from rig.model.objects.model import ObjectModel
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _load(name: str, objects_dir: str) -> ObjectModel:
     d = Path(objects_dir)
     entry = find_entry(name, d)

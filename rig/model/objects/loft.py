@@ -97,7 +97,7 @@ class Loft:
         self.rings: list[np.ndarray] = []
         self.parts: list[str] = []
 
-    def add(self, z: float, poly: np.ndarray, part: str = "body", origin=None, R=None) -> "Loft":
+    def add(self, z: float, poly: np.ndarray, part: str = "body", origin=None, R=None) -> Loft:
         """Add a cross-section: ``poly`` (k, 2) in its plane, placed horizontally at height ``z`` or, with
         ``R`` (3x3) and ``origin`` (3,), in the plane spanned by R's first two columns through ``origin``."""
         q = resample(poly, self.n)
@@ -110,7 +110,7 @@ class Loft:
         return self
 
     def ellipse(self, z: float, a: float, b: float | None = None, n: float = 2.0, cx: float = 0.0,
-                part: str = "body") -> "Loft":
+                part: str = "body") -> Loft:
         return self.add(z, superellipse(a, a if b is None else b, n, cx), part)
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray, list[str]]:

@@ -14,13 +14,22 @@ keys, and ``objects/catalog.toml`` gives every dimension's source (facts §2).
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from rig.errors import InputError
-from rig.model.objects.loft import (HandleLoft, Loft, ellipse_part, fillet, rot_y, rounded_rect_loop, rrect_part,
-                                    superellipse, union_outline)
+from rig.model.objects.loft import (
+    HandleLoft,
+    Loft,
+    ellipse_part,
+    fillet,
+    rot_y,
+    rounded_rect_loop,
+    rrect_part,
+    superellipse,
+    union_outline,
+)
 
 
 def _get(shape: dict, key: str, default=None):
