@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from rig.config import CameraConfig
 from rig.model.objects import attach_object, box_object
-from rig.sensing.camera import apply_intrinsics, look_at_world_R_optical, mujoco_camera_quat_wxyz
+from rig.sensing.pinhole import apply_intrinsics, look_at_world_R_optical, mujoco_camera_quat_wxyz
 
 BOX_SIZE_M = (0.06, 0.09, 0.12)
 BOX_POS_M = (-0.5, 0.03, 0.0)

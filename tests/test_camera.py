@@ -15,14 +15,12 @@ import rig  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from rig.config import CameraConfig, Config, config_from_dict
 from rig.errors import InputError
 from rig.frames import T_from_pos_quat_wxyz, T_inv, make_T
-from rig.sensing.camera import (
-    DepthCamera,
+from rig.sensing.camera import DepthCamera
+from rig.sensing.depth_noise import _edge_mask, depth_rms_m, depth_to_mm
+from rig.sensing.pinhole import (
     Intrinsics,
-    _edge_mask,
     apply_intrinsics,
     backproject,
-    depth_rms_m,
-    depth_to_mm,
     look_at_world_R_optical,
     mujoco_camera_quat_wxyz,
     world_T_optical,

@@ -13,7 +13,7 @@ from rig.episode.context import EpisodeSpec, Rig
 from rig.episode.runner import EpisodeRunner
 from rig.frames import T_inv, rotation_angle_deg
 from rig.model.calibration import draw_calibration
-from rig.sensing.camera import StereoErrors, apply_depth_noise, correlated_field
+from rig.sensing.depth_noise import StereoErrors, apply_depth_noise, correlated_field
 
 CAM = Config().camera
 

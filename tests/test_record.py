@@ -29,8 +29,8 @@ from rig.io.mcap_writer import write_episode_mcap
 from rig.io.scene_geometry import frame_names, scene_geometry
 from rig.io.topics import OPTICAL_FRAME, TOPICS
 from rig.model.objects import attach_object, box_object
-from rig.sensing.camera import Intrinsics, backproject
 from rig.sensing.cloud import crop_mask
+from rig.sensing.pinhole import Intrinsics, backproject
 
 CHECKER_DIR = ROOT / ".ci" / "mcap_check"
 

@@ -203,8 +203,8 @@ def test_the_exported_cloud_is_the_robots_computed_again_from_the_depth_image(re
     from rig.episode.runner import EpisodeRunner
     from rig.frames import OPTICAL_R_CAMERA_LINK, T_from_pos_quat_xyzw, T_from_pose_dict
     from rig.io.pcd import read_pcd
-    from rig.sensing.camera import Intrinsics, backproject
     from rig.sensing.cloud import crop_mask
+    from rig.sensing.pinhole import Intrinsics, backproject
 
     out = tmp_path / "ds"
     collect("export", retried, "--format", "supermarket6dof", "--to", out, check=True)

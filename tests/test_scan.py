@@ -12,7 +12,8 @@ from rig.frames import make_T
 from rig.model.objects import box_object
 from rig.model.scene import build_scene
 from rig.robot.arm import Arm
-from rig.sensing.camera import DepthCamera, Intrinsics, backproject, world_T_optical
+from rig.sensing.camera import DepthCamera
+from rig.sensing.pinhole import Intrinsics, backproject, world_T_optical
 
 SIZE = (0.06, 0.06, 0.12)
 

@@ -53,8 +53,8 @@ from rig.errors import InputError
 from rig.frames import OPTICAL_R_CAMERA_LINK, T_from_pose_dict, mat_to_quat_wxyz, wxyz_to_xyzw
 from rig.io.mcap_reader import read_episode, scan_streams
 from rig.io.pcd import write_pcd
-from rig.sensing.camera import Intrinsics
 from rig.sensing.cloud import preprocess
+from rig.sensing.pinhole import Intrinsics
 
 #: The dataset's folders under ``grasp_ds/`` and the extension of each one's files (facts §2).
 FOLDERS = {"json_files": "", "rgb_images": ".png", "depth_images": ".png", "point_clouds": ".pcd",

@@ -29,7 +29,8 @@ from rig.robot.clearance import ClearanceChecker
 from rig.robot.contact import pad_friction
 from rig.robot.gripper import Gripper
 from rig.robot.planning import GraspPlanner
-from rig.sensing.camera import DepthCamera, Intrinsics
+from rig.sensing.camera import DepthCamera
+from rig.sensing.pinhole import Intrinsics
 
 if TYPE_CHECKING:       # (the grip monitor imports the labels, which import this module)
     from rig.episode.grip import GripMonitor

@@ -28,7 +28,7 @@ from rig.episode.placement import WORKSPACE_X_M, WORKSPACE_Y_M
 from rig.frames import T_inv, make_T
 from rig.model.scene import build_scene
 from rig.robot.arm import Arm
-from rig.sensing.camera import Intrinsics, look_at_world_R_optical
+from rig.sensing.pinhole import Intrinsics, look_at_world_R_optical
 
 # (azimuth, elevation) of the camera seen from the workspace centre; azimuth 0 = towards the robot (+x)
 SCAN_VIEWS_DEG = ((30.0, 45.0), (-30.0, 45.0), (0.0, 75.0), (0.0, 45.0))

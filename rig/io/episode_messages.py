@@ -89,7 +89,7 @@ from rig.io.topics import (
 )
 from rig.io.transforms import FrameTree, float32_precise
 from rig.robot.gripper import GripperGeometry
-from rig.sensing.camera import Intrinsics
+from rig.sensing.pinhole import Intrinsics
 
 #: One message: (topic, log time ns, serialized payload).
 Item = tuple[str, int, bytes]

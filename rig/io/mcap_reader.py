@@ -44,8 +44,8 @@ from rig.io.topics import (
     TOPIC_TF,
     TOPIC_TF_STATIC,
 )
-from rig.sensing.camera import Intrinsics, backproject
 from rig.sensing.cloud import crop_mask
+from rig.sensing.pinhole import Intrinsics, backproject
 
 
 @dataclass(frozen=True)
@@ -275,8 +275,8 @@ def crop_config(config_toml: str | None, where: str = "episode"):
 def scan_cloud(depth_mm: np.ndarray, intrinsics, world_T_optical: np.ndarray, rgb: np.ndarray | None,
                cloud_config):
     """The robot's cloud of a scan from what an episode file holds: the 16-bit depth image (millimetres, 0 = no
-    return) back-projected through the depth camera's ``intrinsics`` (:class:`rig.sensing.camera.Intrinsics`)
-    from the camera pose ``world_T_optical`` the robot believed (:func:`rig.sensing.camera.backproject`), coloured
+    return) back-projected through the depth camera's ``intrinsics`` (:class:`rig.sensing.pinhole.Intrinsics`)
+    from the camera pose ``world_T_optical`` the robot believed (:func:`rig.sensing.pinhole.backproject`), coloured
     from the aligned ``rgb`` image, and cropped to the workspace box of ``cloud_config``
     (:func:`rig.sensing.cloud.crop_mask`). The robot back-projected the depth before its rounding to
     millimetres, so a point lies within half a millimetre of depth of the robot's, along its ray.

@@ -27,7 +27,7 @@ import numpy as np
 from rig.config import Config, PhysicsConfig
 from rig.frames import T_inv, make_T, mat_to_quat_wxyz, world_T_optical_from_camera
 from rig.model.objects import OBJECT_BODY, OBJECT_JOINT, ObjectModel, attach_object
-from rig.sensing.camera import apply_intrinsics
+from rig.sensing.pinhole import apply_intrinsics
 
 ASSET_DIR = Path(__file__).resolve().parents[2] / "assets" / "ur5_robotiq"
 UR5_XML = ASSET_DIR / "ur5.xml"

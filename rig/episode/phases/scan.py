@@ -4,7 +4,7 @@ capture of the wrist camera, the world-frame cloud and the paper's preprocessing
 The camera renders from its true pose; the cloud is back-projected from where the robot *believes* its camera
 is (nominal kinematics at the measured joint angles, the hand-eye calibration with its error:
 :meth:`rig.episode.context.Rig.believed_world_T_optical`), with the D435's stereo errors on the depth
-(:class:`rig.sensing.camera.StereoErrors`). Everything downstream (candidates, planning) sees only that."""
+(:class:`rig.sensing.depth_noise.StereoErrors`). Everything downstream (candidates, planning) sees only that."""
 
 from __future__ import annotations
 
@@ -18,8 +18,10 @@ from rig.episode.labels import check_physics
 from rig.episode.phase import PhaseResult
 from rig.frames import pose_dict
 from rig.robot.moves import move_via
-from rig.sensing.camera import Capture, Cloud, StereoErrors, backproject
+from rig.sensing.camera import Capture
 from rig.sensing.cloud import ProcessedCloud, preprocess
+from rig.sensing.depth_noise import StereoErrors
+from rig.sensing.pinhole import Cloud, backproject
 
 NAME = "scan"
 
