@@ -14,7 +14,9 @@ The modules, in the order an object passes through them:
 - :mod:`~rig.model.objects.catalog`: the two catalogue files, read and checked; ``objects list``;
 - :mod:`~rig.model.objects.loft` and :mod:`~rig.model.objects.recipes`: one recipe per product kind, a loft
   of cross-sections closed by flat end caps (a handle loop: a tube stitched into two patches of the wall), so
-  every generated mesh is watertight by construction;
+  every generated mesh is watertight by construction; the recipes are in ``recipe_bottle``,
+  ``recipe_trigger_spray``, ``recipe_angled_neck``, ``recipe_handled_jug`` and ``recipe_simple``, the
+  ``[shape]`` table's reading in :mod:`~rig.model.objects.shape_table`;
 - :mod:`~rig.model.objects.meshio`: mesh files, repair, the object frame, PLY bytes;
 - :mod:`~rig.model.objects.hulls`: CoACD decomposition and the hull fit;
 - :mod:`~rig.model.objects.folder`: the files of ``objects/<name>/`` and writing them whole;
