@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from rig.config import CandidateConfig
-from rig.grasping.candidates import CandidateError, GraspCandidates, generate_candidates, support_walls, voxelise
+from rig.grasping.candidates import CandidateError, GraspCandidates, generate_candidates
+from rig.grasping.hand import make_hand, profile_windows, window_minima
+from rig.grasping.voxels import support_walls, voxelise
 
 CFG = CandidateConfig()
 CENTRE_XY = (-0.5, 0.0)
@@ -277,17 +279,16 @@ def test_window_minima_equal_a_sliding_minimum_filter(placements, outer_m, finge
     definition of the profile windows), clipped windows at the profile's end included."""
     from scipy.ndimage import minimum_filter1d
 
-    from rig.grasping.candidates import _hand, _window_minima, profile_windows
     cfg = dataclasses.replace(CandidateConfig(), lateral_placements=placements, hand_outer_diameter_m=outer_m,
                               finger_width_m=finger_m)
-    hand = _hand(cfg, 0.003)
+    hand = make_hand(cfg, 0.003)
     rng = np.random.default_rng(4)
     prof = rng.uniform(-0.02, 0.05, size=(37, hand.n_bins)).astype(np.float32)
     prof[rng.random(prof.shape) < 0.6] = np.inf           # most bins empty, as in a real profile
     half_od = hand.od / 2
     spans = ((-half_od - hand.rho, -half_od + hand.fw + hand.rho), (half_od - hand.fw - hand.rho, half_od + hand.rho),
              (-half_od - hand.rho, half_od + hand.rho), (half_od, half_od + 0.2))   # the last runs off the end
-    got = _window_minima(prof, profile_windows(hand, prof.shape[1], spans))
+    got = window_minima(prof, profile_windows(hand, prof.shape[1], spans))
     for (y0, y1), g in zip(spans, got):
         lo = max(math.floor((hand.offsets[0] + y0 - hand.y_lo) / hand.bin_m - 1e-9), 0)
         size = math.floor((hand.offsets[0] + y1 - hand.y_lo) / hand.bin_m + 1e-9) - lo + 1
