@@ -293,10 +293,11 @@ def _cmd_run(a) -> int:
 
 
 def _cmd_trial(a) -> int:
-    from rig.trial import run_trial
+    from rig.trial import TrialOptions, run_trial
     live = _live_options(a)
-    record = run_trial(object_spec=a.object, placement=a.placement, seed=a.seed, scan=a.scan, force_n=a.force,
-                       grasp=a.grasp, frame=a.frame, out=a.out, config_path=a.config, live=live)
+    record = run_trial(a.object, TrialOptions(placement=a.placement, seed=a.seed, scan=a.scan, force_n=a.force,
+                                              grasp=a.grasp, frame=a.frame, out=a.out, config_path=a.config,
+                                              live=live))
     print(json.dumps(record))
     return 0
 

@@ -113,8 +113,8 @@ def test_another_camera_geometry_searches_its_own_scan_poses():
 
 
 def test_scan_index_outside_0_to_3_is_refused():
-    from rig.trial import run_trial
+    from rig.trial import TrialOptions, run_trial
     with pytest.raises(InputError, match="--scan"):
-        run_trial("salt", scan=4)
+        run_trial("salt", TrialOptions(scan=4))
     with pytest.raises(InputError, match="--scan"):
-        run_trial("salt", scan=-1)
+        run_trial("salt", TrialOptions(scan=-1))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 
 import numpy as np
 import trimesh
@@ -40,14 +40,40 @@ def _u8(rgb) -> list[int]:
     return [int(round(255 * float(c))) for c in rgb]
 
 
-def object_files(V, F, pid, part_names, colors: dict, mass_kg: float, hulls, source: str, name: str,
-                 obj_id: int, settings: HullSettings, provenance: dict, material: str) -> dict[str, bytes]:
+@dataclass(frozen=True)
+class ObjectMesh:
+    """A visual mesh in the object frame: ``V`` (n, 3) metres, ``F`` (m, 3), ``pid`` (m,) each face's index into
+    ``part_names``."""
+
+    V: np.ndarray
+    F: np.ndarray
+    pid: np.ndarray
+    part_names: list[str]
+
+
+@dataclass(frozen=True)
+class ObjectInfo:
+    """What meta.json says of an object besides its mesh: name, id, source (``measured`` / ``estimated`` /
+    ``imported``), mass (kg), material, ``colors`` ``{part: [r, g, b] in 0..1}``, the CoACD ``settings`` and the
+    ``provenance`` (the recipe, or the source file of an import)."""
+
+    name: str
+    obj_id: int
+    source: str
+    mass_kg: float
+    material: str
+    colors: dict
+    settings: HullSettings
+    provenance: dict
+
+
+def object_files(mesh_in: ObjectMesh, hulls: list, info: ObjectInfo) -> dict[str, bytes]:
     """The three files of an object folder, as bytes, and nothing written yet.
 
-    ``V`` (n, 3) metres and ``F`` (m, 3) in the object frame, ``pid`` (m,) each face's index into
-    ``part_names``, ``colors`` ``{part: [r, g, b] in 0..1}``, ``hulls`` ``[(V_i, F_i), ...]`` in the same
-    frame; ``settings`` and ``provenance`` (the recipe, or the source file of an import) go into meta.json.
+    ``hulls`` ``[(V_i, F_i), ...]`` in the frame of ``mesh_in``; ``info`` goes into meta.json.
     """
+    V, F, pid, part_names = mesh_in.V, mesh_in.F, mesh_in.pid, mesh_in.part_names
+    colors, mass_kg, settings = info.colors, info.mass_kg, info.settings
     mesh = trimesh.Trimesh(V, F, process=False)
     com, inertia = mass_properties(V, F, mass_kg)
     protrusion_mm, gap_mm = hull_fit_mm(hulls, V, F, n_samples=FIT_SAMPLES, seed=0)
@@ -62,10 +88,10 @@ def object_files(V, F, pid, part_names, colors: dict, mass_kg: float, hulls, sou
     face_rgb = np.array(part_rgb, np.uint8)[pid]
     ext = (V.max(axis=0) - V.min(axis=0)).tolist()
     meta = {
-        "name": name, "id": int(obj_id), "source": source,
+        "name": info.name, "id": int(info.obj_id), "source": info.source,
         "height_m": round(float(V[:, 2].max() - V[:, 2].min()), 6),
         "extents_m": [round(x, 6) for x in ext],
-        "volume_m3": float(mesh.volume), "mass_kg": float(mass_kg), "material": material,
+        "volume_m3": float(mesh.volume), "mass_kg": float(mass_kg), "material": info.material,
         "com_m": [float(x) for x in com], "inertia_kgm2": [[float(x) for x in row] for row in inertia],
         "vertices": int(len(V)), "faces": int(len(F)), "watertight": bool(mesh.is_watertight),
         "parts": list(part_names), "part_rgb_u8": part_rgb,
@@ -73,11 +99,10 @@ def object_files(V, F, pid, part_names, colors: dict, mass_kg: float, hulls, sou
         "hull_protrusion_mm": round(protrusion_mm, 3), "hull_gap_mm": round(gap_mm, 3),
         "hull_fit_samples": FIT_SAMPLES,
         "coacd": asdict(settings),
-        **provenance,
+        **info.provenance,
     }
     return {VISUAL_FILE: meshio.ply_bytes(V, F, face_rgb), HULLS_FILE: hulls_npz_bytes(hulls),
             META_FILE: (json.dumps(meta, indent=1) + "\n").encode()}
-
 
 
 def build_object(entry: dict, objects_dir=None) -> dict:
@@ -97,8 +122,10 @@ def build_object(entry: dict, objects_dir=None) -> dict:
             settings = dataclasses.replace(settings, threshold=float(entry["hull_threshold"]))
         provenance = {"recipe": entry["shape"]["kind"], "height_source": entry.get("height_source", "")}
     hulls = convex_decomposition(V, F, settings)
-    files = object_files(V, F, pid, part_names, entry["colors"], entry["mass_kg"], hulls, entry["source"],
-                         entry["name"], entry["id"], settings, provenance, entry["material"])
+    files = object_files(ObjectMesh(V, F, pid, part_names), hulls,
+                         ObjectInfo(name=entry["name"], obj_id=entry["id"], source=entry["source"],
+                                    mass_kg=entry["mass_kg"], material=entry["material"], colors=entry["colors"],
+                                    settings=settings, provenance=provenance))
     write_folder(d / entry["name"], files)
     clear_cache()
     meta = json.loads(files[META_FILE])

@@ -124,13 +124,12 @@ def _check_shape(shape, where: str) -> dict:
     return shape
 
 
-def _check_entry(e: dict, where: str, imported: bool = False) -> dict:
-    """Validate one catalogue entry and fill defaults; raises InputError naming the key."""
+def _check_identity(e: dict, where: str, imported: bool) -> None:
+    """Only known keys, and a positive integer ``id``, a lower-case ``name`` and a ``mass_kg``."""
     known = ENTRY_KEYS | (IMPORTED_KEYS if imported else frozenset())
     for key in e:
         if key not in known:
             raise InputError(f"{where}.{key}: unknown key (known: {', '.join(sorted(known))})")
-    out = dict(e)
     for key in ("id", "name", "mass_kg"):
         if key not in e:
             raise InputError(f"{where}: missing key {key!r}")
@@ -138,6 +137,10 @@ def _check_entry(e: dict, where: str, imported: bool = False) -> dict:
         raise InputError(f"{where}.id = {e['id']!r}: expected a positive integer")
     if not isinstance(e["name"], str) or not NAME_RE.match(e["name"]):
         raise InputError(f"{where}.name = {e['name']!r}: expected a lower-case identifier")
+
+
+def _fill_physical(e: dict, where: str, out: dict) -> None:
+    """Mass (kg) and height (m), source, friction, colours and material, checked and with defaults, into ``out``."""
     for key in ("mass_kg", "height_m"):
         if key in e:
             v = e[key]
@@ -158,6 +161,11 @@ def _check_entry(e: dict, where: str, imported: bool = False) -> dict:
         raise InputError(f"{where}.colors = {colors!r}: expected a table of part = [r, g, b]")
     out["colors"] = {k: list(_rgb(v, f"{where}.colors.{k}")) for k, v in colors.items()}
     out["material"] = check_material(e.get("material", DEFAULT_MATERIAL), f"{where}.material")
+
+
+def _fill_provenance(e: dict, where: str, out: dict, imported: bool) -> None:
+    """The height's source and the hull threshold, and for a catalogue entry the notes that justify what it
+    estimates, checked into ``out``."""
     if "height_source" in e:
         hs = LEGACY_HEIGHT_SOURCES.get(e["height_source"], e["height_source"])
         source_kind(hs, f"{where}.height_source", detail=hs not in LEGACY_HEIGHT_SOURCES.values())
@@ -173,6 +181,14 @@ def _check_entry(e: dict, where: str, imported: bool = False) -> dict:
                 raise InputError(f"{where}: missing key {key!r}")
         if "hull_threshold" in e and "hull_note" not in e:
             raise InputError(f"{where}: hull_threshold needs a hull_note saying why")
+
+
+def _check_entry(e: dict, where: str, imported: bool = False) -> dict:
+    """Validate one catalogue entry and fill defaults; raises InputError naming the key."""
+    _check_identity(e, where, imported)
+    out = dict(e)
+    _fill_physical(e, where, out)
+    _fill_provenance(e, where, out, imported)
     if "shape" in e:
         if imported:
             raise InputError(f"{where}.shape: an imported object's shape is its mesh file")

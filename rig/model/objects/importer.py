@@ -21,7 +21,7 @@ import trimesh
 import rig.model.objects.meshio as meshio
 from rig.atomic import atomic_write
 from rig.errors import InputError
-from rig.model.objects.build import IMPORTED_HULLS, object_files
+from rig.model.objects.build import IMPORTED_HULLS, ObjectInfo, ObjectMesh, object_files
 from rig.model.objects.catalog import (
     DEFAULT_FRICTION,
     DEFAULT_MATERIAL,
@@ -126,8 +126,10 @@ def import_mesh(path, name, mass_kg, scale=1.0, force=False, objects_dir=None, m
         material = prev.get("material", DEFAULT_MATERIAL)
     provenance = {"source_file": Path(path).name, "scale": s, "obj_T_file": obj_T_file.tolist(),
                   "repair": asdict(report)}
-    files = object_files(V, F, np.zeros(len(F), np.int32), ["body"], {"body": colors.get("body", DEFAULT_RGB)},
-                         mass, hulls, "imported", name, obj_id, IMPORTED_HULLS, provenance, material)
+    files = object_files(ObjectMesh(V, F, np.zeros(len(F), np.int32), ["body"]), hulls,
+                         ObjectInfo(name=name, obj_id=obj_id, source="imported", mass_kg=mass, material=material,
+                                    colors={"body": colors.get("body", DEFAULT_RGB)}, settings=IMPORTED_HULLS,
+                                    provenance=provenance))
     # the new imported.toml, prepared before anything is written
     imp_path = d / IMPORTED_FILE
     imp = read_toml(imp_path).get("object", [])
