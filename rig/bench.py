@@ -36,6 +36,7 @@ import queue
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -98,11 +99,83 @@ def steps_per_second(scene, seconds: float = 1.0) -> float:
     return n / (time.perf_counter() - t)
 
 
-def meets(name: str, value: float) -> bool | None:
+def meets(name: str, value: float | None) -> bool | None:
     if name not in GOALS or value is None or not np.isfinite(value):
         return None
     direction, goal = GOALS[name]
     return value <= goal if direction == "<=" else value >= goal
+
+
+@dataclass
+class _EpisodeFigures:
+    """What the bench's episodes measured, one entry per episode (s, bytes) or per object (build, steps/s)."""
+
+    walls: list[float] = field(default_factory=list)
+    floors: list[float] = field(default_factory=list)
+    recs: list[float] = field(default_factory=list)
+    sizes: list[int] = field(default_factory=list)
+    sims: list[float] = field(default_factory=list)
+    captures: list[float] = field(default_factory=list)
+    phase_wall: dict[str, list[float]] = field(default_factory=dict)
+    phase_sim: dict[str, list[float]] = field(default_factory=dict)
+    labels: list[dict[str, Any]] = field(default_factory=list)
+    build_s: list[float] = field(default_factory=list)
+    sps: list[float] = field(default_factory=list)
+
+
+def _bench_object(cfg: Config, name: str, n: int, td: str, schedule: list[str], fig: _EpisodeFigures) -> None:
+    """One object's ``n`` counted episodes (after its warm-up episode and its steps-per-second figure)."""
+    t = time.perf_counter()
+    runner = EpisodeRunner(cfg, name)
+    fig.build_s.append(time.perf_counter() - t)
+    try:
+        sc = runner.scene
+        runner.rig.reset()
+        place(sc, runner.obj, "upright", np.random.default_rng(0), cfg)
+        fig.sps.append(steps_per_second(sc, 0.5))
+        # one warm-up episode (first render through EGL, first MCAP schema encoding), not counted
+        runner.run(attempt=999, placement="upright", scan_index=0, seed=12345, success_ratio_before=0.0,
+                   observers=[EpisodeFileWriter(Path(td) / "warm.mcap")])
+        for i in range(n):
+            path = Path(td) / f"{name}_{i}.mcap"
+            writer = EpisodeFileWriter(path)
+            rec = runner.run(attempt=i, placement=schedule[i], scan_index=i % 4,
+                             seed=protocol.episode_seed(0, runner.object_id, i), success_ratio_before=0.0,
+                             observers=[writer])
+            tm = runner.last_timings
+            fig.walls.append(sum(v["wall_s"] for v in tm.values()))
+            fig.floors.append(sum(v["physics_s"] for v in tm.values()))
+            fig.sims.append(rec["sim_time_s"])
+            fig.recs.append(writer.wall_s or 0.0)
+            ctx = runner.last_context
+            scan = ctx.find(ScanResult) if ctx is not None else None
+            if scan is not None:
+                fig.captures.append(scan.capture_wall_s)
+            fig.sizes.append(path.stat().st_size if path.exists() else 0)
+            fig.labels.append({"object": name, "success": rec["success"], "stable": rec["stable"],
+                               "invalid": rec["invalid"]})
+            for k, v in tm.items():
+                fig.phase_wall.setdefault(k, []).append(v["wall_s"])
+                fig.phase_sim.setdefault(k, []).append(v["sim_s"])
+    finally:
+        runner.close()
+
+
+def _episode_summary(names: list[str], fig: _EpisodeFigures) -> dict[str, Any]:
+    """The medians of the episodes' figures (module docstring)."""
+    med = statistics.median
+    return {
+        "objects_run": names, "episodes": len(fig.walls), "build_s": med(fig.build_s), "steps_per_s": med(fig.sps),
+        "machine_speed": med(fig.sps) / reference_steps_per_s()[0], "mujoco": mujoco.__version__,
+        "episode_wall_s": med(fig.walls), "physics_floor_s": med(fig.floors), "sim_time_s": med(fig.sims),
+        "overhead_ratio": med(fig.walls) / max(med(fig.floors), 1e-9),
+        "record_wall_s": med(fig.recs), "mcap_bytes": int(med(fig.sizes)),
+        "mcap_ratio": med(fig.sizes) / BASELINE_MCAP_BYTES,
+        "scan_capture_s": med(fig.captures) if fig.captures else float("nan"),
+        "phases": {k: med(v) for k, v in fig.phase_wall.items()},
+        "phases_sim_s": {k: med(v) for k, v in fig.phase_sim.items()},
+        "labels": fig.labels, "cpu_count": os.cpu_count(),
+    }
 
 
 def run_bench(episodes: int = 8, object_name: str | None = None, campaign: bool = False, objects: bool = False,
@@ -118,61 +191,14 @@ def run_bench(episodes: int = 8, object_name: str | None = None, campaign: bool 
         runs["full"] = _bench_full()
     if campaign:
         runs["campaign"] = _bench_campaign(repeat=repeat)
-    walls, floors, recs, sizes, sims, captures = [], [], [], [], [], []
-    phase_wall: dict[str, list[float]] = {}
-    phase_sim: dict[str, list[float]] = {}
-    labels, build_s, sps = [], [], []
+    fig = _EpisodeFigures()
     schedule = protocol.placement_schedule(75, 25)
     per_object = [episodes // len(names) + (1 if i < episodes % len(names) else 0) for i in range(len(names))]
     with tempfile.TemporaryDirectory() as td:
         for name, n in zip(names, per_object):
-            if n == 0:
-                continue
-            t = time.perf_counter()
-            runner = EpisodeRunner(cfg, name)
-            build_s.append(time.perf_counter() - t)
-            try:
-                sc = runner.scene
-                runner.rig.reset()
-                place(sc, runner.obj, "upright", np.random.default_rng(0), cfg)
-                sps.append(steps_per_second(sc, 0.5))
-                # one warm-up episode (first render through EGL, first MCAP schema encoding), not counted
-                runner.run(attempt=999, placement="upright", scan_index=0, seed=12345, success_ratio_before=0.0,
-                           observers=[EpisodeFileWriter(Path(td) / "warm.mcap")])
-                for i in range(n):
-                    path = Path(td) / f"{name}_{i}.mcap"
-                    writer = EpisodeFileWriter(path)
-                    rec = runner.run(attempt=i, placement=schedule[i], scan_index=i % 4,
-                                     seed=protocol.episode_seed(0, runner.object_id, i), success_ratio_before=0.0,
-                                     observers=[writer])
-                    tm = runner.last_timings
-                    walls.append(sum(v["wall_s"] for v in tm.values()))
-                    floors.append(sum(v["physics_s"] for v in tm.values()))
-                    sims.append(rec["sim_time_s"])
-                    recs.append(writer.wall_s or 0.0)
-                    scan = runner.last_context.find(ScanResult)
-                    if scan is not None:
-                        captures.append(scan.capture_wall_s)
-                    sizes.append(path.stat().st_size if path.exists() else 0)
-                    labels.append({"object": name, "success": rec["success"], "stable": rec["stable"],
-                                   "invalid": rec["invalid"]})
-                    for k, v in tm.items():
-                        phase_wall.setdefault(k, []).append(v["wall_s"])
-                        phase_sim.setdefault(k, []).append(v["sim_s"])
-            finally:
-                runner.close()
-    med = statistics.median
-    out: dict[str, Any] = {
-        "objects_run": names, "episodes": len(walls), "build_s": med(build_s), "steps_per_s": med(sps),
-        "machine_speed": med(sps) / reference_steps_per_s()[0], "mujoco": mujoco.__version__,
-        "episode_wall_s": med(walls), "physics_floor_s": med(floors), "sim_time_s": med(sims),
-        "overhead_ratio": med(walls) / max(med(floors), 1e-9),
-        "record_wall_s": med(recs), "mcap_bytes": int(med(sizes)), "mcap_ratio": med(sizes) / BASELINE_MCAP_BYTES,
-        "scan_capture_s": med(captures) if captures else float("nan"),
-        "phases": {k: med(v) for k, v in phase_wall.items()},
-        "phases_sim_s": {k: med(v) for k, v in phase_sim.items()},
-        "labels": labels, "cpu_count": os.cpu_count(),
-    }
+            if n:
+                _bench_object(cfg, name, n, td, schedule, fig)
+    out = _episode_summary(names, fig)
     if objects:
         out["objects"] = _bench_objects(cfg)
     if campaign:

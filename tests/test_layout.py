@@ -88,6 +88,41 @@ def _leaves(node, where="layout") -> list[str]:
     return _leaves(node["first"], where + ".first") + _leaves(node["second"], where + ".second")
 
 
+def _topic_problems(pid: str, topic: str, settings: dict, image_panel: bool) -> list[str]:
+    """A renderer panel's settings of one topic."""
+    schema = topics.TOPICS.get(topic)
+    where = f"{pid}.topics[{topic}]"
+    if schema is None:
+        return [f"{where}: not a topic of the episode file"]
+    if schema == "foxglove.FrameTransforms":
+        return [f"{where}: transforms are always subscribed; settings of a transform topic do nothing"]
+    out = _unknown(where, settings, TOPIC_KEYS.get(schema, BASE))
+    if "colorMode" in settings and settings["colorMode"] not in COLOR_MODES:
+        out.append(f"{where}.colorMode: {settings['colorMode']!r}")
+    if settings.get("pointShape", "circle") not in ("circle", "square"):
+        out.append(f"{where}.pointShape: {settings['pointShape']!r}")
+    if schema == "foxglove.PoseInFrame" and settings.get("axisScale", AXIS_LENGTH_M) > 0.5:
+        out.append(f"{where}.axisScale = {settings['axisScale']}: the axis length in metres")
+    if not image_panel and topic in DRAWN and settings.get("visible") is not True:
+        out.append(f"{where}: not drawn unless visible is true")
+    return out
+
+
+def _image_mode_problems(pid: str, mode: dict, image_panel: bool) -> list[str]:
+    """A renderer panel's image mode: an Image panel's image and calibration topics and its colour mode."""
+    out = _unknown(f"{pid}.imageMode", mode, IMAGE_MODE_KEYS)
+    if image_panel:
+        image, calib = mode.get("imageTopic"), mode.get("calibrationTopic")
+        if topics.TOPICS.get(image) not in IMAGE_SCHEMAS:
+            out.append(f"{pid}.imageMode.imageTopic {image!r} is not an image topic")
+        if topics.TOPICS.get(calib) != "foxglove.CameraCalibration":
+            out.append(f"{pid}.imageMode.calibrationTopic {calib!r} is not a calibration topic")
+        if mode.get("colorMode") not in (None, "gradient", "colormap"):
+            out.append(f"{pid}.imageMode.colorMode {mode['colorMode']!r}: single-channel images take gradient or "
+                       f"colormap only")
+    return out
+
+
 def _renderer_problems(pid: str, cfg: dict, image_panel: bool) -> list[str]:
     out = _unknown(pid, cfg, RENDERER_KEYS | ANY_PANEL_KEYS)
     out += _unknown(f"{pid}.cameraState", cfg.get("cameraState", {}), CAMERA_KEYS)
@@ -102,40 +137,13 @@ def _renderer_problems(pid: str, cfg: dict, image_panel: bool) -> list[str]:
             out.append(f"{pid}.transforms: key {key!r} is not 'frame:<id>'")
         out += _unknown(f"{pid}.transforms[{key}]", frame, FRAME_KEYS)
     for topic, settings in cfg.get("topics", {}).items():
-        schema = topics.TOPICS.get(topic)
-        where = f"{pid}.topics[{topic}]"
-        if schema is None:
-            out.append(f"{where}: not a topic of the episode file")
-            continue
-        if schema == "foxglove.FrameTransforms":
-            out.append(f"{where}: transforms are always subscribed; settings of a transform topic do nothing")
-            continue
-        out += _unknown(where, settings, TOPIC_KEYS.get(schema, BASE))
-        if "colorMode" in settings and settings["colorMode"] not in COLOR_MODES:
-            out.append(f"{where}.colorMode: {settings['colorMode']!r}")
-        if settings.get("pointShape", "circle") not in ("circle", "square"):
-            out.append(f"{where}.pointShape: {settings['pointShape']!r}")
-        if schema == "foxglove.PoseInFrame" and settings.get("axisScale", AXIS_LENGTH_M) > 0.5:
-            out.append(f"{where}.axisScale = {settings['axisScale']}: the axis length in metres")
-        if not image_panel and topic in DRAWN and settings.get("visible") is not True:
-            out.append(f"{where}: not drawn unless visible is true")
+        out += _topic_problems(pid, topic, settings, image_panel)
     for lid, layer in cfg.get("layers", {}).items():
         if layer.get("layerId") != "foxglove.Grid":
             out.append(f"{pid}.layers[{lid}]: layerId {layer.get('layerId')!r} is not a known layer")
             continue
         out += _unknown(f"{pid}.layers[{lid}]", layer, GRID_KEYS)
-    mode = cfg.get("imageMode", {})
-    out += _unknown(f"{pid}.imageMode", mode, IMAGE_MODE_KEYS)
-    if image_panel:
-        image, calib = mode.get("imageTopic"), mode.get("calibrationTopic")
-        if topics.TOPICS.get(image) not in IMAGE_SCHEMAS:
-            out.append(f"{pid}.imageMode.imageTopic {image!r} is not an image topic")
-        if topics.TOPICS.get(calib) != "foxglove.CameraCalibration":
-            out.append(f"{pid}.imageMode.calibrationTopic {calib!r} is not a calibration topic")
-        if mode.get("colorMode") not in (None, "gradient", "colormap"):
-            out.append(f"{pid}.imageMode.colorMode {mode['colorMode']!r}: single-channel images take gradient or "
-                       f"colormap only")
-    return out
+    return out + _image_mode_problems(pid, cfg.get("imageMode", {}), image_panel)
 
 
 def problems(layout: dict) -> list[str]:

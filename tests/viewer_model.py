@@ -26,6 +26,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 #: The schemas Lichtblick knows without an advertisement (its basicDatatypes hold Foxglove's schemas).
 BUILT_IN_PREFIX = "foxglove."
@@ -171,6 +172,20 @@ class WebSocketClient(threading.Thread):
                 yield ws, raw
 
 
+@dataclass
+class _PlayerState:
+    """What Lichtblick's WebSocket player holds of the server's channels: channel id -> advertised channel,
+    their message checkers, subscription id -> channel id, subscription id -> the session it was made in, the
+    schema names the viewer holds a definition of, and the next subscription id."""
+
+    channels: dict[int, dict] = field(default_factory=dict)
+    checkers: dict[int, Checker] = field(default_factory=dict)
+    subscriptions: dict[int, int] = field(default_factory=dict)
+    subscribed_in: dict[int, int] = field(default_factory=dict)
+    definitions: set[str] = field(default_factory=set)
+    next_sub: int = 1
+
+
 class LichtblickClient(WebSocketClient):
     """A WebSocket client keeping the state Lichtblick's WebSocket player keeps (module docstring): records
     ``problems`` (a message its channel's schema refuses, or one the viewer holds no definition for) and the
@@ -185,58 +200,64 @@ class LichtblickClient(WebSocketClient):
         #: older one may come before the viewer has taken in the new session, whose seek clears the 3D panel
         self.fresh: list[set[str]] = []
 
+    async def _advertise(self, ws, op: dict, st: _PlayerState) -> None:
+        subs = []
+        for c in op["channels"]:
+            data = (c["schema"].encode() if c.get("schemaEncoding") == "jsonschema"
+                    else base64.b64decode(c["schema"]))
+            try:
+                st.checkers[c["id"]] = message_checker(c["schemaName"], c.get("schemaEncoding"), data,
+                                                       c["encoding"])
+            except Exception as e:      # noqa: BLE001 - the viewer refuses the channel
+                self.problems.append(f"{c['topic']}: the channel's schema is refused: {e}")
+                continue
+            st.channels[c["id"]] = c
+            st.subscriptions[st.next_sub] = c["id"]
+            st.subscribed_in[st.next_sub] = len(self.sessions) - 1
+            subs.append({"id": st.next_sub, "channelId": c["id"]})
+            st.next_sub += 1
+        st.definitions = {c["schemaName"] for c in st.channels.values()}
+        if subs:
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+            self.subscribed.set()
+
+    @staticmethod
+    def _unadvertise(op: dict, st: _PlayerState) -> None:
+        gone = set(op["channelIds"])
+        for sid in [s for s, cid in st.subscriptions.items() if cid in gone]:
+            del st.subscriptions[sid]
+        for cid in gone:
+            st.channels.pop(cid, None)
+        st.definitions = {c["schemaName"] for c in st.channels.values()}
+
+    def _message(self, raw: bytes, st: _PlayerState) -> None:
+        """Message data: subscription id, log time, payload."""
+        sub, t_ns = struct.unpack_from("<IQ", raw, 1)
+        if sub not in st.subscriptions:
+            return                                # a subscription just cancelled
+        c = st.channels[st.subscriptions[sub]]
+        payload = bytes(raw[13:])
+        self.messages.append((c["topic"], t_ns, payload))
+        if st.subscribed_in[sub] == len(self.sessions) - 1:
+            self.fresh[-1].add(c["topic"])
+        name = c["schemaName"]
+        if not name.startswith(BUILT_IN_PREFIX) and name not in st.definitions:
+            self.problems.append(f"{c['topic']} @ {t_ns}: the viewer holds no definition of {name} "
+                                 f"(a new session since it was advertised)")
+        self.problems += [f"{c['topic']} @ {t_ns}: {p}" for p in st.checkers[c["id"]](payload)]
+
     async def _main(self) -> None:
-        channels: dict[int, dict] = {}          # channel id -> advertised channel
-        checkers: dict[int, Checker] = {}
-        subscriptions: dict[int, int] = {}      # subscription id -> channel id
-        subscribed_in: dict[int, int] = {}      # subscription id -> the session it was made in
-        definitions: set[str] = set()           # the schema names the viewer holds a definition of
-        next_sub = 1
+        st = _PlayerState()
         async for ws, raw in self.frames():
             if isinstance(raw, str):
                 op = json.loads(raw)
                 if op["op"] == "serverInfo":
                     self.sessions.append(str(op.get("sessionId")))
                     self.fresh.append(set())
-                    definitions = set()                             # the player's `#datatypes = new Map()`
+                    st.definitions = set()                          # the player's `#datatypes = new Map()`
                 elif op["op"] == "advertise":
-                    subs = []
-                    for c in op["channels"]:
-                        data = (c["schema"].encode() if c.get("schemaEncoding") == "jsonschema"
-                                else base64.b64decode(c["schema"]))
-                        try:
-                            checkers[c["id"]] = message_checker(c["schemaName"], c.get("schemaEncoding"), data,
-                                                                c["encoding"])
-                        except Exception as e:      # noqa: BLE001 - the viewer refuses the channel
-                            self.problems.append(f"{c['topic']}: the channel's schema is refused: {e}")
-                            continue
-                        channels[c["id"]] = c
-                        subscriptions[next_sub] = c["id"]
-                        subscribed_in[next_sub] = len(self.sessions) - 1
-                        subs.append({"id": next_sub, "channelId": c["id"]})
-                        next_sub += 1
-                    definitions = {c["schemaName"] for c in channels.values()}
-                    if subs:
-                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                        self.subscribed.set()
+                    await self._advertise(ws, op, st)
                 elif op["op"] == "unadvertise":
-                    gone = set(op["channelIds"])
-                    for sid in [s for s, cid in subscriptions.items() if cid in gone]:
-                        del subscriptions[sid]
-                    for cid in gone:
-                        channels.pop(cid, None)
-                    definitions = {c["schemaName"] for c in channels.values()}
-            elif raw[0] == 0x01:                      # message data: subscription id, log time, payload
-                sub, t_ns = struct.unpack_from("<IQ", raw, 1)
-                if sub not in subscriptions:
-                    continue                          # a subscription just cancelled
-                c = channels[subscriptions[sub]]
-                payload = bytes(raw[13:])
-                self.messages.append((c["topic"], t_ns, payload))
-                if subscribed_in[sub] == len(self.sessions) - 1:
-                    self.fresh[-1].add(c["topic"])
-                name = c["schemaName"]
-                if not name.startswith(BUILT_IN_PREFIX) and name not in definitions:
-                    self.problems.append(f"{c['topic']} @ {t_ns}: the viewer holds no definition of {name} "
-                                         f"(a new session since it was advertised)")
-                self.problems += [f"{c['topic']} @ {t_ns}: {p}" for p in checkers[c["id"]](payload)]
+                    self._unadvertise(op, st)
+            elif raw[0] == 0x01:
+                self._message(raw, st)

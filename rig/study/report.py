@@ -68,12 +68,10 @@ def _source_line(res: dict[str, Any]) -> str:
            f"({kind('test')})."
 
 
-def markdown(res: dict[str, Any]) -> str:
-    cv = res["mode"] == "cv"
+def _intro_lines(res: dict[str, Any]) -> list[str]:
+    """The title, the source, the samples and the network's settings."""
     st = res["settings"]
     net = st["network"]
-    labels = st["labels"]
-    reps = st["representations"]
     lines = ["# The grasp-success study", "",
              "Three grasp representations for predicting grasp success from the object's point cloud with a "
              "PointNet++ (single-scale grouping) classifier, as in Toskov and Cosgun, \"Supermarket-6DoF: A "
@@ -92,20 +90,18 @@ def markdown(res: dict[str, Any]) -> str:
               f"x {st['lr_gamma']} every {st['lr_step_epochs']} epochs, weight decay {st['weight_decay']}, batch "
               f"{st['batch_size']}, seed {st['seed']}, device {st['device']} (torch {st['torch']}, "
               f"{st['threads']} threads).", ""]
+    return lines
 
-    lines += ["## Overall accuracy", "",
-              ("Test accuracy (%) " + ("mean ± std over the folds" if cv else "on the test directory")
-               + ": after the last epoch, and at the best epoch (the dataset repository's measure: the best test "
-               "accuracy over the epochs, optimistic). \"Majority class\" predicts the training set's more "
-               "frequent label for every attempt; \"majority class of the object\" predicts the more frequent training "
-               "label of the attempt's object (what knowing the object alone is worth). Paper: the real dataset, "
-               "best epoch."), ""]
+
+def _overall_table(res: dict[str, Any], cv: bool) -> list[str]:
+    """The overall accuracy table: each representation, the majority classes, and the paper."""
+    labels, reps = res["settings"]["labels"], res["settings"]["representations"]
     head = "| representation |"
     rule = "| --- |"
     for lab in labels:
         head += f" {lab}: last epoch | {lab}: best epoch | {lab}: paper |"
         rule += " ---: | ---: | ---: |"
-    lines += [head, rule]
+    lines = [head, rule]
     for rep in reps:
         row = f"| {REPRESENTATION_TITLES[rep]} |"
         for lab in labels:
@@ -127,10 +123,13 @@ def markdown(res: dict[str, Any]) -> str:
             r = first[lab]
             row += f" {_pm(r['object_majority_mean'], r['object_majority_std'], cv)} | | |"
         lines.append(row)
-    lines.append("")
-    lines.append("Labels: " + "; ".join(f"`{lab}` = {LABEL_TITLES[lab]}" for lab in labels) + ".")
-    lines.append("")
-    for lab in labels:
+    return lines
+
+
+def _ranking_lines(res: dict[str, Any]) -> list[str]:
+    """Per label, the measured order of the representations against the paper's."""
+    lines = []
+    for lab in res["settings"]["labels"]:
         got = ranking(res, lab)
         m = ranking_matches_paper(res, lab)
         if m is None:
@@ -143,27 +142,55 @@ def markdown(res: dict[str, Any]) -> str:
         lines.append(f"Ranking, `{lab}`, last epoch: {order} — "
                      + ("as in the paper." if m and not tied else
                         "not the paper's order (gripper > grasp frame > pose)."))
+    return lines
+
+
+def _paired_lines(res: dict[str, Any]) -> list[str]:
+    """Cross-validation: the paired per-fold differences between representations (none without two of them)."""
+    labels, reps = res["settings"]["labels"], res["settings"]["representations"]
+    pairs = [(a, b) for a, b in (("gripper", "grasp_frame"), ("grasp_frame", "pose"), ("gripper", "pose"))
+             if a in reps and b in reps]
+    if not pairs:
+        return []
+    lines = ["Paired over the folds (the same folds for every representation): difference of test accuracy "
+             "after the last epoch, mean ± std in points, and the folds in which the first is better.", "",
+             "| difference |" + "".join(f" {lab} |" for lab in labels), "| --- |" + " ---: |" * len(labels)]
+    for a, b in pairs:
+        row = f"| {REPRESENTATION_TITLES[a]} - {REPRESENTATION_TITLES[b].lower()} |"
+        for lab in labels:
+            d = paired_difference(res, lab, a, b)
+            row += f" {100 * d.mean():+.1f} ± {100 * d.std():.1f} ({int((d > 0).sum())}/{d.size}) |"
+        lines.append(row)
     lines.append("")
+    return lines
 
+
+def _overall_lines(res: dict[str, Any], cv: bool) -> list[str]:
+    labels = res["settings"]["labels"]
+    lines = ["## Overall accuracy", "",
+             ("Test accuracy (%) " + ("mean ± std over the folds" if cv else "on the test directory")
+              + ": after the last epoch, and at the best epoch (the dataset repository's measure: the best test "
+              "accuracy over the epochs, optimistic). \"Majority class\" predicts the training set's more "
+              "frequent label for every attempt; \"majority class of the object\" predicts the more frequent training "
+              "label of the attempt's object (what knowing the object alone is worth). Paper: the real dataset, "
+              "best epoch."), ""]
+    lines += _overall_table(res, cv)
+    lines.append("")
+    lines.append("Labels: " + "; ".join(f"`{lab}` = {LABEL_TITLES[lab]}" for lab in labels) + ".")
+    lines.append("")
+    lines += _ranking_lines(res)
+    lines.append("")
     if cv:
-        pairs = [(a, b) for a, b in (("gripper", "grasp_frame"), ("grasp_frame", "pose"), ("gripper", "pose"))
-                 if a in reps and b in reps]
-        if pairs:
-            lines += ["Paired over the folds (the same folds for every representation): difference of test accuracy "
-                      "after the last epoch, mean ± std in points, and the folds in which the first is better.", "",
-                      "| difference |" + "".join(f" {lab} |" for lab in labels), "| --- |" + " ---: |" * len(labels)]
-            for a, b in pairs:
-                row = f"| {REPRESENTATION_TITLES[a]} - {REPRESENTATION_TITLES[b].lower()} |"
-                for lab in labels:
-                    d = paired_difference(res, lab, a, b)
-                    row += f" {100 * d.mean():+.1f} ± {100 * d.std():.1f} ({int((d > 0).sum())}/{d.size}) |"
-                lines.append(row)
-            lines.append("")
+        lines += _paired_lines(res)
+    return lines
 
-    lines += ["## Per-object accuracy", "",
-              "Test accuracy (%) after the last epoch, " + ("every attempt counted once in the fold that held it "
-                                                            "out" if cv else "on the test directory") + "; "
-              "n = attempts, positive = the label's positive rate of the object.", ""]
+
+def _per_object_lines(res: dict[str, Any], cv: bool) -> list[str]:
+    labels, reps = res["settings"]["labels"], res["settings"]["representations"]
+    lines = ["## Per-object accuracy", "",
+             "Test accuracy (%) after the last epoch, " + ("every attempt counted once in the fold that held it "
+                                                           "out" if cv else "on the test directory") + "; "
+             "n = attempts, positive = the label's positive rate of the object.", ""]
     names = res["object_names"]
     head = "| id | object | n |"
     rule = "| ---: | --- | ---: |"
@@ -184,19 +211,30 @@ def markdown(res: dict[str, Any]) -> str:
         lines.append(row)
     lines.append("")
     lines += ["![accuracy against epochs](accuracy.png)", "", "![per-object accuracy](per_object.png)", ""]
+    return lines
 
+
+def _timing_lines(res: dict[str, Any]) -> list[str]:
+    names = res["object_names"]
     t = res["timing"]
-    lines += ["## Timing", "",
-              f"Loading and preprocessing {t['load_s']:.1f} s; sampling and grouping "
-              + ", ".join(f"{rep} {s:.1f} s" for rep, s in t["prepare_s"].items())
-              + "; training " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in t["train_s"].items())
-              + f" ({res['settings'].get('jobs', 1)} at a time)"
-              + "; median epoch " + ", ".join(f"{k} {v:.1f} s" for k, v in t["epoch_s"].items())
-              + f"; {t['total_s'] / 60:.1f} min in all.", ""]
+    lines = ["## Timing", "",
+             f"Loading and preprocessing {t['load_s']:.1f} s; sampling and grouping "
+             + ", ".join(f"{rep} {s:.1f} s" for rep, s in t["prepare_s"].items())
+             + "; training " + ", ".join(f"{k} {v / 60:.1f} min" for k, v in t["train_s"].items())
+             + f" ({res['settings'].get('jobs', 1)} at a time)"
+             + "; median epoch " + ", ".join(f"{k} {v:.1f} s" for k, v in t["epoch_s"].items())
+             + f"; {t['total_s'] / 60:.1f} min in all.", ""]
     if res["dropped"]:
         lines += [f"Dropped attempts ({len(res['dropped'])}): "
                   + ", ".join(f"{names.get(str(o), o)}/{a} ({why})" for o, a, why in res["dropped"][:20])
                   + (" ..." if len(res["dropped"]) > 20 else ""), ""]
+    return lines
+
+
+def markdown(res: dict[str, Any]) -> str:
+    """``report.md``: the study's settings, the overall and per-object accuracy, and its timing."""
+    cv = res["mode"] == "cv"
+    lines = _intro_lines(res) + _overall_lines(res, cv) + _per_object_lines(res, cv) + _timing_lines(res)
     return "\n".join(lines)
 
 
@@ -277,7 +315,7 @@ def write_study_report(res: dict[str, Any], out: Path) -> list[Path]:
     """Write ``report.md``, ``results.json``, ``accuracy.png`` and ``per_object.png`` into ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = {"accuracy.png": accuracy_plot(res), "per_object.png": per_object_plot(res),
+    files: dict[str, bytes | str] = {"accuracy.png": accuracy_plot(res), "per_object.png": per_object_plot(res),
              "results.json": json.dumps(res, indent=1), "report.md": markdown(res)}
     paths = []
     for name, data in files.items():

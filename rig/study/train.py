@@ -215,11 +215,36 @@ def object_majority_accuracy(train_obj: np.ndarray, train_y: np.ndarray, test_ob
     return float((pred == test_y).mean())
 
 
-def train_run(inp: Inputs, y: np.ndarray, train_idx: np.ndarray, test_ins: Inputs, test_y: np.ndarray,
-              test_idx: np.ndarray, spec: NetSpec, epochs: int, seed: int, device: torch.device,
-              batch_size: int = BATCH_SIZE, on_epoch: Callable[[int, RunResult], None] | None = None) -> RunResult:
-    """Train a fresh network on ``inp[train_idx]`` for ``epochs`` epochs, testing on ``test_ins[test_idx]``
-    after each epoch."""
+@dataclass(frozen=True)
+class Split:
+    """The samples of a training or test set: the network's ``inputs``, the labels ``y`` (0/1 per sample) and
+    the indices ``idx`` of the samples in the set."""
+
+    inputs: Inputs
+    y: np.ndarray
+    idx: np.ndarray
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    """How one network is trained: its ``net`` spec, ``epochs``, the ``seed`` of its weights and batches, the
+    torch ``device`` and the batch size."""
+
+    net: NetSpec
+    epochs: int
+    seed: int
+    device: torch.device
+    batch_size: int = BATCH_SIZE
+
+
+def train_run(train: Split, test: Split, settings: TrainSettings,
+              on_epoch: Callable[[int, RunResult], None] | None = None) -> RunResult:
+    """Train a fresh network on ``train.inputs[train.idx]`` for ``settings.epochs`` epochs, testing on
+    ``test.inputs[test.idx]`` after each epoch."""
+    inp, y, train_idx = train.inputs, train.y, train.idx
+    test_ins, test_y, test_idx = test.inputs, test.y, test.idx
+    spec, epochs, seed, device = settings.net, settings.epochs, settings.seed, settings.device
+    batch_size = settings.batch_size
     torch.manual_seed(int(seed))
     rng = np.random.default_rng(int(seed))
     c_feat, pose_dim = input_channels(inp.rep)
@@ -293,11 +318,18 @@ class StudySpec:
         return "cv" if self.source is not None else "train_test"
 
     def validate(self) -> StudySpec:
+        """This spec if every argument is in range, else InputError naming the option."""
         check_sources(self.source, self.train, self.test)
         if self.epochs < 1:
             raise InputError(f"--epochs {self.epochs}: at least 1")
         if self.mode == "cv" and self.folds < 2:
             raise InputError(f"--folds {self.folds}: at least 2")
+        self._check_models()
+        self._check_resources()
+        return self
+
+    def _check_models(self) -> None:
+        """The representations, labels, network width and point count."""
         if not self.representations:
             raise InputError("--representations: none given")
         for r in self.representations:
@@ -316,6 +348,9 @@ class StudySpec:
                              f"give at least that many points")
         if self.points > 100_000:
             raise InputError(f"--points {self.points}: at most 100000")
+
+    def _check_resources(self) -> None:
+        """The batch size, threads, parallel jobs and device."""
         if self.batch_size < 2:
             raise InputError(f"--batch-size {self.batch_size}: at least 2 (batch norm)")
         if self.threads < 0:
@@ -329,7 +364,6 @@ class StudySpec:
             if self.device not in ("auto", "cpu"):
                 raise InputError(f"--jobs {self.jobs}: parallel runs are for the CPU; with --device "
                                  f"{self.device} use --jobs 1")
-        return self
 
 
 @dataclass
@@ -352,7 +386,7 @@ _CURRENT_JOB: _Job | None = None      # set before forking workers (they inherit
 _PARENT_PID: int | None = None        # in a worker: the study's process
 
 
-def _run_task(job: _Job, label: str, f: int) -> tuple[tuple[str, int], tuple[dict, np.ndarray]]:
+def _run_task(job: _Job, label: str, f: int) -> tuple[tuple[str, int], tuple[dict[str, Any], np.ndarray | None]]:
     """One model: representation ``job.rep``, ``label``, fold ``f``; (key, (fold record, test probabilities))."""
     spec = job.spec
     tr, te = job.splits[f]
@@ -365,15 +399,15 @@ def _run_task(job: _Job, label: str, f: int) -> tuple[tuple[str, int], tuple[dic
                      f"train acc {100 * r.train_acc[-1]:.1f}%, test acc {100 * r.test_acc[-1]:.1f}% "
                      f"({r.epoch_seconds[-1]:.1f} s)")
 
-    r = train_run(job.inp, job.train_s.label(label), tr, job.tin, job.test_s.label(label), te, job.net,
-                  spec.epochs, seed=_run_seed(spec.seed, job.rep, label, f), device=job.device,
-                  batch_size=spec.batch_size, on_epoch=on_epoch)
+    r = train_run(Split(job.inp, job.train_s.label(label), tr), Split(job.tin, job.test_s.label(label), te),
+                  TrainSettings(job.net, spec.epochs, seed=_run_seed(spec.seed, job.rep, label, f), device=job.device,
+                                batch_size=spec.batch_size), on_epoch=on_epoch)
     job.progress(f"{tag} done: test acc {100 * r.final_acc:.1f}% after the last epoch, "
                  f"{100 * r.best_acc:.1f}% at best (epoch {r.best_epoch}), "
                  f"majority class {100 * r.majority_acc:.1f}%")
     obj_major = object_majority_accuracy(job.train_s.object_id[tr], job.train_s.label(label)[tr],
                                          job.test_s.object_id[te], job.test_s.label(label)[te])
-    fold_out = {"fold": f, "n_train": r.n_train, "n_test": r.n_test, "final_acc": r.final_acc,
+    fold_out: dict[str, Any] = {"fold": f, "n_train": r.n_train, "n_test": r.n_test, "final_acc": r.final_acc,
                 "best_acc": r.best_acc, "best_epoch": r.best_epoch, "majority_acc": r.majority_acc,
                 "object_majority_acc": obj_major,
                 "parameters": r.parameters,
@@ -454,12 +488,13 @@ def run_study(spec: StudySpec, progress: Callable[[str], None] = _stderr) -> dic
     timing: dict[str, Any] = {"load_s": 0.0, "prepare_s": {}, "train_s": {}, "epoch_s": {}}
 
     t0 = time.perf_counter()
-    if spec.mode == "cv":
+    if spec.source is not None:                     # cross-validation (spec.mode "cv")
         train_s = GraspDataset(spec.source, spec.points, spec.seed, cache, progress=progress).samples
         test_s = train_s
         fold = make_folds(train_s, spec.folds, spec.seed)
         splits = [(np.flatnonzero(fold != f), np.flatnonzero(fold == f)) for f in range(spec.folds)]
     else:
+        assert spec.train is not None and spec.test is not None      # StudySpec.validate: check_sources
         train_s = GraspDataset(spec.train, spec.points, spec.seed, cache, progress=progress).samples
         test_s = GraspDataset(spec.test, spec.points, spec.seed, cache, progress=progress).samples
         fold = None

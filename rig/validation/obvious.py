@@ -41,15 +41,18 @@ import math
 import sys
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any
 
 import mujoco
 import numpy as np
 import trimesh
 
 from rig.config import Config
+from rig.episode.context import EpisodeSpec
+from rig.episode.runner import EpisodeRunner
 from rig.errors import InputError
 from rig.frames import T_inv, make_T, mat_to_quat_wxyz
-from rig.model.objects import ObjectModel, load_object
+from rig.model.objects import ObjectModel, load_object, resolve_objects
 from rig.model.scene import GRIPPER_XML, TCP_SITE, quiet_mujoco
 from rig.robot.gripper import GRIPPER_BASE_BODY, GripperGeometry
 from rig.validation import args
@@ -294,7 +297,7 @@ class Outcome:
             return True
         if self.invalid is not None:
             return False
-        return (self.success and self.stable) if self.expect_hold else not self.success
+        return bool(self.success and self.stable) if self.expect_hold else not self.success
 
 
 UNREACHABLE = "no orientation the planner accepts"
@@ -322,12 +325,39 @@ def arm_strikes(other_contacts, hand: frozenset[str]) -> str | None:
     return None
 
 
+def _try_orientations(runner: EpisodeRunner, hand: frozenset[str], w_T_o: np.ndarray, g, force: float,
+                      seed: int) -> tuple[Any, str | None]:
+    """Run grasp ``g`` at ``force`` (N) in its first orientation the planner accepts whose arm clears the
+    object: (the last episode's record or None when none ran, the body that struck the object or None)."""
+    rec, struck = None, None
+    for o_T_g in g.candidates:
+        if runner.plan_grasp(w_T_o @ o_T_g) is None:
+            continue
+        spec = EpisodeSpec(attempt=0, placement="upright", scan_index=0, seed=seed,
+                           success_ratio_before=0.0, grasp_object_T=o_T_g, force_n=force)
+        rec = runner.run_episode(spec).record
+        if rec.invalid is not None and rec.invalid.startswith("given grasp infeasible"):
+            continue
+        struck = arm_strikes(rec.other_contacts, hand)
+        if struck is None:
+            break
+    return rec, struck
+
+
+def _outcome(name: str, g, force: float, seed: int, rec: Any, struck: str | None) -> Outcome:
+    """The outcome of grasp ``g`` from :func:`_try_orientations`' record and struck body."""
+    if rec is None or (rec.invalid or "").startswith("given grasp infeasible"):
+        return Outcome(name, g.kind, g.variant, force, seed, g.expect_hold, None, None, None, None, UNREACHABLE)
+    if struck is not None:
+        return Outcome(name, g.kind, g.variant, force, seed, g.expect_hold, None, None, None, None,
+                       f"{ARM_STRIKES}: {struck}")
+    return Outcome(name, g.kind, g.variant, force, seed, g.expect_hold, rec.success,
+                   rec.stable, rec.slip_mm, (rec.errors or {}).get("pivot_deg"), rec.invalid)
+
+
 def run_suite(objects: list[str], forces_n=(100.0, 235.0), seeds=(0, 1, 2), config: Config | None = None,
               kinds=("side", "top"), variants=("centred", "beside", "above"), progress=None) -> list[Outcome]:
     """Execute the suite (module docstring) with ``config`` (default: the ideal preset)."""
-    from rig.episode.context import EpisodeInvalid, EpisodeSpec
-    from rig.episode.runner import EpisodeRunner
-
     cfg = config or Config().replace(errors={"preset": "ideal"})
     out = []
     for name in objects:
@@ -340,41 +370,16 @@ def run_suite(objects: list[str], forces_n=(100.0, 235.0), seeds=(0, 1, 2), conf
                     if g.kind not in kinds or g.variant not in variants:
                         continue
                     for force in forces_n:
-                        rec, struck = None, None
-                        for o_T_g in g.candidates:
-                            if runner.plan_grasp(w_T_o @ o_T_g) is None:
-                                continue
-                            spec = EpisodeSpec(attempt=0, placement="upright", scan_index=0, seed=seed,
-                                               success_ratio_before=0.0, grasp_object_T=o_T_g, force_n=force)
-                            ctx = runner.run_episode(spec)
-                            rec = ctx.record
-                            if rec.invalid is not None and rec.invalid.startswith("given grasp infeasible"):
-                                continue
-                            struck = arm_strikes(rec.other_contacts, hand)
-                            if struck is None:
-                                break
-                        if rec is None or (rec.invalid or "").startswith("given grasp infeasible"):
-                            o = Outcome(name, g.kind, g.variant, force, seed, g.expect_hold, None, None, None, None,
-                                        UNREACHABLE)
-                        elif struck is not None:
-                            o = Outcome(name, g.kind, g.variant, force, seed, g.expect_hold, None, None, None, None,
-                                        f"{ARM_STRIKES}: {struck}")
-                        else:
-                            o = Outcome(name, g.kind, g.variant, force, seed, g.expect_hold, rec.success,
-                                        rec.stable, rec.slip_mm, (rec.errors or {}).get("pivot_deg"), rec.invalid)
+                        o = _outcome(name, g, force, seed, *_try_orientations(runner, hand, w_T_o, g, force, seed))
                         out.append(o)
                         if progress:
                             progress(o)
-        except EpisodeInvalid:
-            raise
         finally:
             runner.close()
     return out
 
 
 def main(argv=None) -> int:
-    from rig.model.objects import resolve_objects
-
     ap = argparse.ArgumentParser(prog="python -m rig.validation.obvious", description=__doc__.split("\n\n")[0])
     ap.add_argument("--objects", default="all")
     ap.add_argument("--forces", default="100,235", type=args.forces_n, help="grip forces, N")
