@@ -32,6 +32,7 @@ from dm_env import specs
 
 from rig.campaign import protocol
 from rig.config import Config
+from rig.episode.context import EpisodeContext
 from rig.episode.runner import EpisodeInvalid, EpisodeRunner
 from rig.errors import InputError
 from rig.frames import T_from_pos_quat_xyzw, mat_to_quat_wxyz, wxyz_to_xyzw
@@ -56,7 +57,7 @@ class GraspEnv(dm_env.Environment):
         self._schedule = protocol.placement_schedule(p.attempts, p.upright)
         self._attempt = -1
         self._current: dict | None = None
-        self._observed = None
+        self._observed: EpisodeContext | None = None     # the scan's episode that step() continues
         self.last_record: dict | None = None
         self._physics = None
 
@@ -120,7 +121,7 @@ class GraspEnv(dm_env.Environment):
         if not np.all(np.isfinite(a)) or not 0.9 <= n <= 1.1:
             raise InputError(f"grasp action {a.tolist()}: expected finite x y z qx qy qz qw with a unit quaternion")
         T = T_from_pos_quat_xyzw(a[:3], a[3:] / n)
-        if self.runner.last_context is self._observed:
+        if self._observed is not None and self.runner.last_context is self._observed:
             # on from the scan as it stands: the same episode as a run with this grasp, place and scan not again
             rec = self.runner.continue_with_grasp(self._observed, T)
         else:                  # another episode ran on the runner since (a direct use of env.runner)

@@ -9,7 +9,9 @@ import contextlib
 import os
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from types import FrameType
+from typing import Any
 
 from rig.errors import Interrupted
 
@@ -22,14 +24,17 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 last_signal: str | None = None
 
 
+#: A signal's disposition as ``signal.signal`` takes and returns it: a handler, SIG_DFL / SIG_IGN, or None.
+_Handler = Callable[[int, FrameType | None], Any] | int | signal.Handlers | None
+
 #: The handlers each active :func:`stop_on_signals` block replaced, outermost first (in the process that entered them).
-_replaced: list[dict[int, object]] = []
+_replaced: list[dict[int, _Handler]] = []
 
 
 def _restore_in_child() -> None:
     """After a fork: the child takes every stop signal as it was before the blocks it inherited (the default ends
     it, Python's SIGINT handler raises ``KeyboardInterrupt``), and owns none of them."""
-    before: dict[int, object] = {}
+    before: dict[int, _Handler] = {}
     for old in _replaced:
         for sig, h in old.items():
             before.setdefault(sig, h)
@@ -65,7 +70,7 @@ def stop_on_signals() -> Iterator[None]:
         last_signal = signal.Signals(signum).name
         raise Interrupted(signum)
 
-    old: dict[int, object] = {}
+    old: dict[int, _Handler] = {}
     _replaced.append(old)
     for sig in STOP_SIGNALS:
         try:
@@ -78,5 +83,5 @@ def stop_on_signals() -> Iterator[None]:
         yield
     finally:
         _replaced[:] = [o for o in _replaced if o is not old]
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        for signum, h in old.items():
+            signal.signal(signum, h)

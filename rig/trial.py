@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from rig.config import load_config
+from rig.episode.context import EpisodeSpec
 from rig.episode.observer import EpisodeObserver
 from rig.episode.runner import EpisodeRunner, check_force
 from rig.errors import InputError
@@ -57,16 +58,15 @@ def run_trial(object_spec: str, options: TrialOptions | None = None) -> dict[str
             raise InputError(f"--out {o.out}: expected a .mcap file name")
         if not outp.parent.exists():
             raise InputError(f"--out {o.out}: directory {outp.parent} does not exist")
-    kwargs = {}
-    if T is not None:
-        kwargs["grasp_world_T" if o.frame == "world" else "grasp_object_T"] = T
+    spec = EpisodeSpec(attempt=0, placement=o.placement, scan_index=o.scan, seed=o.seed,
+                       success_ratio_before=o.success_ratio_before, force_n=o.force_n,
+                       grasp_world_T=T if o.frame == "world" else None,
+                       grasp_object_T=T if o.frame != "world" else None)
     runner = EpisodeRunner(cfg, names[0], record_streams=o.out is not None or o.live is not None)
     if o.live is not None:
         runner.attach(live_view(o.live, runner.rig.scene.model))
     observers: tuple[EpisodeObserver, ...] = () if o.out is None else (EpisodeFileWriter(o.out),)
     try:
-        return runner.run(attempt=0, placement=o.placement, scan_index=o.scan, seed=o.seed,
-                          success_ratio_before=o.success_ratio_before, force_n=o.force_n, observers=observers,
-                          **kwargs)
+        return runner.run(spec, observers=observers)
     finally:
         runner.close()

@@ -75,7 +75,8 @@ class ViewerEnvironment(dm_env.Environment):
         self._frames, self._result, self._next = None, None, 0
         return self._time_step
 
-    def _execute(self) -> None:
+    def _execute(self) -> tuple[list[tuple[float, np.ndarray]], dm_env.TimeStep]:
+        """Run the policy's grasp on the environment: (the frames (time s, qpos) of every step, its time step)."""
         scene = self.env.runner.scene
         grasp = self.policy(self._time_step)
         self._t0 = float(scene.data.time)
@@ -86,20 +87,20 @@ class ViewerEnvironment(dm_env.Environment):
 
         scene.step_hooks.append(record)
         try:
-            self._result = self.env.step(grasp)
+            result = self.env.step(grasp)
         finally:
             scene.step_hooks.remove(record)
         if not frames or scene.data.time > frames[-1][0]:
             frames.append((float(scene.data.time), scene.data.qpos.copy()))
-        self._frames = frames
+        return frames, result
 
     def step(self, action) -> dm_env.TimeStep:
         import mujoco
 
         if self._time_step is None:
             return self.reset()
-        if self._frames is None:
-            self._execute()
+        if self._frames is None or self._result is None:
+            self._frames, self._result = self._execute()
         scene = self.env.runner.scene
         t, qpos = self._frames[self._next]
         scene.data.qpos[:] = qpos

@@ -199,8 +199,7 @@ def _top_max(sc: SearchScene, en: _Entries, bins: _Bins, t: _Turned) -> np.ndarr
     b = ((t.yr - bins.y_lo) * bins.inv_bin).astype(np.int64)
     prof = np.full(S * nb, np.inf, dtype=np.float32)
     np.minimum.at(prof, (t.sr * nb + b)[t.solid], (t.xr - bins.rho)[t.solid])
-    prof = prof.reshape(S, nb)
-    f_left, f_right, base = window_minima(prof, bins.windows)
+    f_left, f_right, base = window_minima(prof.reshape(S, nb), bins.windows)
     top_max = np.minimum(np.minimum(f_left, f_right), base + hand.depth).astype(np.float64)
     top_max = np.minimum(top_max, hand.depth)
     if sc.table_z is not None:

@@ -44,9 +44,9 @@ GRIPPER_JOINTS: tuple[str, ...] = tuple(f"{side}_{link}_joint" for side in ("lef
 #: The pads: one body per finger whose geoms (coplanar tiles of the silicone face) are its contact surfaces.
 PAD_BODIES: tuple[str, str] = ("left_pad", "right_pad")
 #: Each finger's links, palm to tip (the bodies whose contacts with an object hold it from that side).
-FINGER_BODIES: tuple[tuple[str, ...], tuple[str, ...]] = tuple(
-    tuple(f"{side}_{link}" for link in ("driver", "coupler", "spring_link", "follower", "pad"))
-    for side in ("left", "right"))
+_FINGER_LINKS = ("driver", "coupler", "spring_link", "follower", "pad")
+FINGER_BODIES: tuple[tuple[str, ...], tuple[str, ...]] = (tuple(f"left_{link}" for link in _FINGER_LINKS),
+                                                          tuple(f"right_{link}" for link in _FINGER_LINKS))
 TCP_SITE, FLANGE_SITE, BASE_SITE = "tcp", "flange", "base"
 CAMERA = "wrist_camera"
 TABLE_GEOM = "table"
@@ -285,7 +285,7 @@ class Scene:
     # ---------------------------------------------------------------- object
     def set_object_pose(self, world_T_object) -> None:
         """Put the object's frame (bottom centre, z up) at ``world_T_object`` (4x4), at rest."""
-        if self.object_qpos_adr is None:
+        if self.object_qpos_adr is None or self.object_dof_adr is None:
             raise RuntimeError("this scene has no object")
         T = np.asarray(world_T_object, dtype=float)
         a = self.object_qpos_adr

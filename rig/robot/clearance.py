@@ -135,6 +135,8 @@ class ClearanceChecker:
     def _obstacles_in_reach(self) -> bool:
         """Whether a robot geom (at the data's current kinematics) may come within its margin of a placed
         sphere: its bounding sphere grown by the margin reaches the spheres' box (conservative)."""
+        if self._obstacle_box is None:         # no sphere placed
+            return False
         if not self._robot_bounded:
             return True
         lo, hi = self._obstacle_box

@@ -317,7 +317,8 @@ class Gripper:
         (:class:`ObjectContacts`), from one pass over the contact table."""
         d = self.scene.data
         n = d.ncon
-        pads, fingers, others = [0.0, 0.0], [0.0, 0.0], {}
+        pads, fingers = [0.0, 0.0], [0.0, 0.0]
+        others: dict[int, float] = {}
         if n == 0:
             return ObjectContacts((0.0, 0.0), (0.0, 0.0), others)
         bodies, robot = self._geom_body, self._robot_side

@@ -102,7 +102,8 @@ class GraspPlanner:
         pre = self.pregrasp(world_T_grasp)
         self.last_failure = None
 
-        def fail(why: str) -> None:
+        def fail(why: str) -> GraspPlan | None:
+            """No plan (None), ``why`` kept in ``last_failure``."""
             self.last_failure = why
             return None
 

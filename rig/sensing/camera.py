@@ -101,7 +101,8 @@ def _gl_context_class() -> type:
     cls = gl_context.GLContext
     if cls is None or (not os.environ.get("DISPLAY") and "glfw" in getattr(cls, "__module__", "")):
         os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
-        from mujoco.egl import GLContext as cls  # noqa: N813
+        from mujoco import egl
+        cls = egl.GLContext
     return cls
 
 
@@ -182,10 +183,10 @@ class DepthCamera:
         else:
             self.exclude_body = int(exclude_body)
         self._rays_optical = self.intrinsics.rays_optical().reshape(-1, 3)
-        self._gl = None
-        self._con = None
-        self._scn = None
-        self._opt = None
+        self._gl: Any = None                                  # the GL context (its class: _gl_context_class)
+        self._con: mujoco.MjrContext | None = None
+        self._scn: mujoco.MjvScene | None = None
+        self._opt: mujoco.MjvOption | None = None
 
     # -- GL ------------------------------------------------------------------------------------------------
     def _ensure_gl(self) -> None:
@@ -232,7 +233,8 @@ class DepthCamera:
         self._rect = mujoco.MjrRect(0, 0, w, h)
         self._rgb_buf = np.empty((h, w, 3), np.uint8)
         # a geom of MuJoCo's default colour with a material shows the material's colour: kept as it is
-        self._geom_keeps_rgba = (m.geom_matid >= 0) & np.all(m.geom_rgba == np.float32([0.5, 0.5, 0.5, 1.0]), axis=1)
+        default_rgba = np.array([0.5, 0.5, 0.5, 1.0], np.float32)
+        self._geom_keeps_rgba = (m.geom_matid >= 0) & np.all(m.geom_rgba == default_rgba, axis=1)
         self._depth_buf = np.empty((h, w), np.float32)
 
     def close(self) -> None:
@@ -325,11 +327,13 @@ class DepthCamera:
             t1 = time.perf_counter()
             ideal = self.raycast_depth(data)
         else:
-            image, ideal = self.render(data, depth=True, rgb=rgb)
+            image, rendered = self.render(data, depth=True, rgb=rgb)
             t1 = time.perf_counter()
+            assert rendered is not None                  # depth=True: the depth image is rendered
+            ideal = rendered
         t2 = time.perf_counter()
         noise_info: dict[str, Any] = {"enabled": bool(self.cfg.noise), "model": "d435_axial_edge_range"}
-        if self.cfg.noise:
+        if self.cfg.noise and rng is not None:          # (noise without rng was refused above)
             noise_info["rng_state"] = rng.bit_generator.state
         depth = apply_depth_noise(ideal, self.cfg, rng if rng is not None else np.random.default_rng(0), stereo)
         t3 = time.perf_counter()

@@ -179,12 +179,18 @@ def orient_away_from(points: np.ndarray, normals: np.ndarray, origin: np.ndarray
     return out
 
 
+def _plane_tuple(plane: np.ndarray) -> tuple[float, float, float, float]:
+    """A plane (a, b, c, d) as four floats."""
+    a, b, c, d = (float(v) for v in plane)
+    return a, b, c, d
+
+
 def _empty(colors: np.ndarray | None, plane: np.ndarray | None, stats: dict[str, Any],
            cropped: np.ndarray) -> ProcessedCloud:
     return ProcessedCloud(points=np.zeros((0, 3)), normals=np.zeros((0, 3)),
                           colors=None if colors is None else np.zeros((0, 3), np.uint8),
                           indices=np.zeros(0, np.int64),
-                          plane=None if plane is None else tuple(float(v) for v in plane), stats=stats,
+                          plane=None if plane is None else _plane_tuple(plane), stats=stats,
                           cropped=cropped.astype(np.int64))
 
 
@@ -251,5 +257,5 @@ def preprocess(points: Any, colors: Any = None, cfg: CloudConfig | None = None,
     normals = orient_away_from(obj, normals, origin)
     stats["output"] = int(idx.size)
     return ProcessedCloud(points=obj, normals=normals, colors=None if cols is None else cols[idx],
-                          indices=idx.astype(np.int64), plane=tuple(float(v) for v in plane), stats=stats,
+                          indices=idx.astype(np.int64), plane=_plane_tuple(plane), stats=stats,
                           cropped=cropped_idx.astype(np.int64))

@@ -51,6 +51,7 @@ class NeighbourTree:
         if q.shape[0] == 0:
             return np.zeros((0, k)), np.zeros((0, k), np.int64)
         bound = None if math.isinf(radius_m) else float(radius_m)
+        assert self._tree is not None          # there are k >= 1 points
         with _one_thread():
             dist, idx = self._tree.query(q, k=int(k), distance_upper_bound=bound)
         if k == 1:

@@ -30,7 +30,7 @@ LABEL_TITLES = {
 }
 
 #: The paper's 5-fold cross-validation accuracies on the real dataset (%, mean; +- std where published).
-PAPER_ACCURACY = {
+PAPER_ACCURACY: dict[str, dict[str, tuple[float, float | None]]] = {
     "success": {"pose": (64.2, None), "grasp_frame": (73.4, None), "gripper": (77.2, None)},
     "stable": {"pose": (67.3, 1.1), "grasp_frame": (73.0, 1.3), "gripper": (75.2, 1.0)},
 }

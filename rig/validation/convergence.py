@@ -31,6 +31,8 @@ from rig.campaign import protocol
 from rig.campaign.stream import run_attempt
 from rig.config import Config
 from rig.episode.context import EpisodeSpec
+from rig.episode.phases.place import PlaceResult
+from rig.episode.phases.select import SelectResult
 from rig.episode.runner import EpisodeRunner
 from rig.model.objects import catalog
 from rig.validation.variants import VARIANTS, variants
@@ -52,7 +54,8 @@ def executed_grasps(config: Config, name: str, object_id: int, attempts: int, up
                     campaign_seed: int) -> list[GivenGrasp]:
     """The object's campaign attempts at ``config``, as given grasps (module docstring)."""
     runner = EpisodeRunner(config, name, record_streams=False, calibration_seed=campaign_seed)
-    out, history = [], []
+    out: list[GivenGrasp] = []
+    history: list[dict] = []
     try:
         schedule = protocol.placement_schedule(attempts, upright)
         for attempt in range(attempts):
@@ -60,10 +63,10 @@ def executed_grasps(config: Config, name: str, object_id: int, attempts: int, up
             ctx = run_attempt(runner, config, campaign_seed, object_id, attempt, schedule[attempt], ratio)
             rec = ctx.record
             history.append({"invalid": rec.invalid, "success": rec.success})
-            if rec.invalid is not None or rec.success is None:
+            if rec.invalid is not None or rec.success is None or rec.scan_index is None or rec.seed is None:
                 continue
-            w_T_o = ctx.result("place").world_T_object
-            w_T_g = ctx.result("select").world_T_grasp
+            w_T_o = ctx.result(PlaceResult).world_T_object
+            w_T_g = ctx.result(SelectResult).world_T_grasp
             spec = EpisodeSpec(attempt=attempt, placement=schedule[attempt], scan_index=rec.scan_index,
                                seed=rec.seed, success_ratio_before=ratio,
                                grasp_object_T=np.linalg.inv(w_T_o) @ w_T_g, placed_world_T_object=w_T_o)

@@ -74,7 +74,8 @@ def _rgb(value, where: str) -> tuple[float, float, float]:
     if (not isinstance(value, (list, tuple)) or len(value) != 3
             or not all(isinstance(c, (int, float)) and 0.0 <= c <= 1.0 for c in value)):
         raise InputError(f"{where} = {value!r}: expected [r, g, b] in 0..1")
-    return tuple(float(c) for c in value)
+    r, g, b = (float(c) for c in value)
+    return r, g, b
 
 
 def source_kind(value, where: str, detail: bool = True) -> str:

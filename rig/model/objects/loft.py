@@ -220,21 +220,21 @@ class HandleLoft:
         F = [Fb[keep]]
         parts = [Pb[i] for i in keep]
         rings = [np.array(rim_a)]
-        V = [Vb]
+        vertex_blocks = [Vb]
         nv = len(Vb)
         for r in self.tube_rings:
             rings.append(np.arange(nv, nv + len(r)))
-            V.append(r)
+            vertex_blocks.append(r)
             nv += len(r)
         rings.append(np.array(rim_b))
         m = len(rim_a)
         p = np.arange(m)
         pn = (p + 1) % m
-        tube = []
+        tube_blocks = []
         for a, b in zip(rings[:-1], rings[1:]):
-            tube += [np.stack([a[p], a[pn], b[pn]], 1), np.stack([a[p], b[pn], b[p]], 1)]
-        tube = np.concatenate(tube)
-        V = np.concatenate(V)
+            tube_blocks += [np.stack([a[p], a[pn], b[pn]], 1), np.stack([a[p], b[pn], b[p]], 1)]
+        tube = np.concatenate(tube_blocks)
+        V = np.concatenate(vertex_blocks)
         for flip in (False, True):
             T = tube[:, ::-1] if flip else tube
             FF = np.concatenate(F + [T]).astype(np.int32)

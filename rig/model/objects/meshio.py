@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import trimesh
@@ -78,10 +79,11 @@ def ply_bytes(vertices: np.ndarray, faces: np.ndarray, face_rgb: np.ndarray | No
 
 def read_ply(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """Vertices (V, 3) float64, faces (F, 3) int32, and per-face RGB (F, 3) uint8 or None, in file order."""
-    mesh = trimesh.load(Path(path), file_type="ply", force="mesh", process=False)
+    mesh = cast(trimesh.Trimesh, trimesh.load(Path(path), file_type="ply", force="mesh", process=False))  # one mesh
     rgb = None
-    if mesh.visual.kind == "face":
-        rgb = np.asarray(mesh.visual.face_colors)[:, :3].astype(np.uint8)
+    visual = mesh.visual
+    if isinstance(visual, trimesh.visual.ColorVisuals) and visual.kind == "face":
+        rgb = np.asarray(visual.face_colors)[:, :3].astype(np.uint8)
     return np.asarray(mesh.vertices, float), np.asarray(mesh.faces, np.int32), rgb
 
 
@@ -131,7 +133,9 @@ def _fill_small_holes(mesh: trimesh.Trimesh, max_perimeter_m: float) -> tuple[tr
             parent[ru] = rv
     roots = np.array([find(int(u)) for u in rim[:, 0]])
     V = np.asarray(mesh.vertices, float)
-    new_v, new_f, filled, largest_open = [], [], 0, 0.0
+    new_v: list[np.ndarray] = []
+    new_f: list[tuple[int, int, int]] = []
+    filled, largest_open = 0, 0.0
     for r in np.unique(roots):
         loop = rim[roots == r]
         perimeter = float(np.linalg.norm(V[loop[:, 1]] - V[loop[:, 0]], axis=1).sum())

@@ -22,14 +22,14 @@ from collections.abc import Callable
 
 import numpy as np
 
-from rig.model.objects.loft import Loft
+from rig.model.objects.loft import HandleLoft, Loft
 from rig.model.objects.recipe_angled_neck import recipe_angled_neck
 from rig.model.objects.recipe_bottle import recipe_bottle
 from rig.model.objects.recipe_handled_jug import recipe_handled_jug
 from rig.model.objects.recipe_simple import recipe_box, recipe_can, recipe_glow_pack, recipe_tube
 from rig.model.objects.recipe_trigger_spray import recipe_trigger_spray
 
-Recipe = Callable[[float, dict], Loft]
+Recipe = Callable[[float, dict], Loft | HandleLoft]
 RECIPES: dict[str, Recipe] = {
     "bottle": recipe_bottle,
     "can": recipe_can,
