@@ -1,8 +1,9 @@
 """`collect.py check DIR`: validate a finished (or interrupted) campaign against the protocol's rules.
 
-Reads only the campaign's files (``config.toml``, ``episodes.jsonl``, ``episodes/``) and refuses a campaign whose
-run is still going (its lock is held, :mod:`rig.campaign.lock`). Each rule broken gives one line naming the
-episode (or the journal line) and the rule. The rules (facts §1 and the campaign layout):
+Reads the campaign's files (``config.toml``, ``episodes.jsonl``, ``episodes/``), and the rig's object and asset
+files its stamp records digests of, and refuses a campaign whose run is still going (its lock is held,
+:mod:`rig.campaign.lock`). Each rule broken gives one line naming the episode (or the journal line) and the rule.
+The rules (facts §1 and the campaign layout):
 - every journal line is one well-formed episode record (:meth:`rig.episode.record.EpisodeRecord.from_json`:
   the contract's keys, every field's type);
 - every object of the campaign has attempts 0..N-1, each exactly once, and the configured numbers of upright
@@ -19,7 +20,9 @@ episode (or the journal line) and the rule. The rules (facts §1 and the campaig
 - one whole MCAP file per journalled episode, holding that episode: every CRC checked, every record parsed and
   every message decoded (:func:`rig.io.mcap_reader.read_episode`), and the file's episode record (on
   ``/episode/result`` and in the ``episode`` metadata) equal to its journal line less ``wall_time_s``; no
-  episode file without its journal line. ``--quick`` checks the files' summary and metadata only.
+  episode file without its journal line. ``--quick`` checks the files' summary and metadata only;
+- the campaign's objects (catalogue entries and files) and the robot's assets are those its stamp records the
+  digests of (:mod:`rig.campaign.digests`; a stamp made before digests is said on stderr, not verified).
 
 :func:`record_problems` (the rules of one record after its object's earlier ones) and :func:`file_problem` (one
 episode file against its line) are shared with ``run --resume``, which keeps only what passes them.
@@ -32,10 +35,11 @@ from pathlib import Path
 from typing import Any
 
 from rig.campaign import protocol
-from rig.campaign.journal import JOURNAL, mcap_path, read_campaign_config, read_journal_lines
+from rig.campaign.digests import digest_problems, has_digests
+from rig.campaign.journal import CONFIG, JOURNAL, mcap_path, read_campaign_config, read_journal_lines
 from rig.campaign.lock import refuse_if_running
 from rig.config import Config
-from rig.errors import InputError
+from rig.errors import InputError, say
 from rig.grasping.selection import choose_pool
 from rig.io.episode_record import decode_metadata_value, jsonable
 from rig.io.mcap_reader import read_episode
@@ -193,6 +197,7 @@ class Campaign:
             raise InputError(f"{d}: not a directory")
         refuse_if_running(d, command)
         self.config, camp = read_campaign_config(d)
+        self.table = camp
         self.seed = int(camp["seed"])
         self.objects: list[str] = list(camp["objects"])
         self.object_ids: dict[str, int] = dict(zip(self.objects, camp["object_ids"]))
@@ -257,6 +262,17 @@ def orphan_files(directory: Path, records: list[dict]) -> list[Path]:
     return sorted(f for f in root.glob("*/*.mcap") if f not in named)
 
 
+def stamp_problems(camp: Campaign) -> list[str]:
+    """The campaign's objects and the robot's assets against the digests its stamp records, one line per object
+    (or the assets) that no longer matches (:func:`rig.campaign.digests.digest_problems`); a stamp made before
+    digests is said on stderr, as it cannot be verified."""
+    if not has_digests(camp.table):
+        say(f"note: {camp.directory / CONFIG} predates the stamp's file digests: its objects and the robot's "
+            f"assets are not verified")
+        return []
+    return [f"stamp: {p}" for p in digest_problems(camp.table)]
+
+
 def check_campaign(directory: Path, check_files: bool = True, quick: bool = False) -> list[str]:
     """All violations of the protocol in a campaign directory (empty list = none). ``quick``: the episode
     files' summary and metadata only, instead of every CRC, record and message."""
@@ -266,6 +282,7 @@ def check_campaign(directory: Path, check_files: bool = True, quick: bool = Fals
         raise InputError(f"{d}: no {JOURNAL}")
     out = camp.malformed()
     out += camp.rule_problems(complete=True)
+    out += stamp_problems(camp)
     if check_files:
         seen: set[str] = set()
         for r in camp.records():

@@ -17,18 +17,22 @@ from __future__ import annotations
 
 import contextlib
 import os
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
+
+import tomli_w
 
 from rig.atomic import atomic_write, is_temporary, make_dirs
 from rig.behaviour import resume_mismatch
 from rig.campaign import protocol
-from rig.campaign.check import EXHAUSTED, comparable, file_problem, record_problems
+from rig.campaign.check import EXHAUSTED, comparable, file_problem, orphan_files, record_problems
+from rig.campaign.digests import digest_problems, has_digests, rig_digests
 from rig.campaign.journal import CONFIG, JOURNAL, mcap_path, read_campaign_config, read_journal_lines
 from rig.campaign.lock import LOCK, CampaignLock, refuse_if_written
 from rig.campaign.spec import CampaignSpec
 from rig.campaign.stream import ObjectJob
-from rig.config import Config
+from rig.config import Config, read_toml_text
 from rig.episode.scan_poses import scan_poses_for
 from rig.errors import InputError
 from rig.errors import say as warn
@@ -49,8 +53,33 @@ def preflight(config: Config, source: str) -> list:
                          f"max_range_m = {c.max_range_m:g}) cannot work: {e}") from None
 
 
+def is_campaign(directory: Path) -> bool:
+    """Whether ``directory`` holds a campaign: a journal, or a ``config.toml`` with a ``[campaign]`` table (a
+    ``config.toml`` of anything else is not one)."""
+    if (directory / JOURNAL).is_file():
+        return True
+    try:
+        return "campaign" in tomllib.loads(read_toml_text(directory / CONFIG))
+    except (InputError, tomllib.TOMLDecodeError):
+        return False
+
+
+def enclosing_campaign(out: Path) -> Path | None:
+    """The campaign directory ``out`` would be inside (its nearest parent that holds a campaign), or None."""
+    for parent in Path(os.path.abspath(out)).parents:
+        if (parent / CONFIG).is_file() or (parent / JOURNAL).is_file():
+            if is_campaign(parent):
+                return parent
+    return None
+
+
 def check_fresh_out(out: Path) -> None:
-    """A fresh campaign goes into a new or empty directory (a lock file left by an earlier run aside)."""
+    """A fresh campaign goes into a new or empty directory (a lock file left by an earlier run aside), not
+    inside another campaign."""
+    inside = enclosing_campaign(out)
+    if inside is not None:
+        raise InputError(f"--out {out}: inside the campaign {inside} (a campaign cannot hold another one; give a "
+                         f"directory outside it)")
     if out.exists() or out.is_symlink():
         if not out.is_dir():
             raise InputError(f"--out {out}: not a directory")
@@ -98,53 +127,79 @@ def remove_stale_temporaries(out: Path) -> list[Path]:
     return gone
 
 
-def verified_records(spec: CampaignSpec) -> list[dict]:
-    """The journal's records that resume keeps: per object, in order, while they obey the rules and their episode
-    file is whole and holds them (see the module docstring). Every record dropped is reported on stderr."""
-    out = spec.out
-    cfg = spec.config
-    schedule = protocol.placement_schedule(cfg.protocol.attempts, cfg.protocol.upright)
+def _journal_by_object(spec: CampaignSpec, notes: list[str]) -> dict[str, list[dict]]:
+    """The journal's well-formed records of each of the campaign's objects, in journal order; every other line
+    is noted as dropped."""
     by_obj: dict[str, list[dict]] = {n: [] for n in spec.objects}
-    notes: list[str] = []
-    for ln in read_journal_lines(out):
+    for ln in read_journal_lines(spec.out):
         if ln.problem is not None:
             notes.append(f"{ln.problem}: dropped")
             continue
         r = ln.record
         if r["object"] not in by_obj:
-            notes.append(f"{out / JOURNAL}: line {ln.lineno}: object {r['object']!r} is not in this campaign: dropped")
+            notes.append(f"{spec.out / JOURNAL}: line {ln.lineno}: object {r['object']!r} is not in this campaign: "
+                         f"dropped")
             continue
         by_obj[r["object"]].append(r)
+    return by_obj
+
+
+def _first_problem(spec: CampaignSpec, r: dict, stream: list[dict], name: str, oid: int,
+                   schedule: list[str]) -> str | None:
+    """The first reason not to keep ``r`` as the next record of ``name``'s stream: a protocol rule it breaks
+    (an attempt left invalid after the last retry is kept), or its episode file not whole or not holding it."""
+    probs = [v for v in record_problems(r, len(stream), stream, name, oid, spec.config, spec.seed, schedule)
+             if EXHAUSTED not in v]
+    if probs:
+        return probs[0]
+    path = mcap_path(spec.out, name, r["attempt"])
+    if (path.exists() or path.is_symlink()) and not path.is_file():
+        raise InputError(f"--resume: {path} is not a regular file: move it away to redo that episode")
+    fp = file_problem(path, r, decode=False)
+    return f"{r['episode_id']}: {fp}" if fp else None
+
+
+def _verified_stream(spec: CampaignSpec, name: str, oid: int, records: list[dict], schedule: list[str],
+                     notes: list[str]) -> list[dict]:
+    """``name``'s records that resume keeps: in order, up to the first that fails (a repeated attempt or one
+    beyond the campaign's attempts is dropped and the next looked at)."""
+    attempts = spec.config.protocol.attempts
+    stream: list[dict] = []
+    for r in records:
+        a = r["attempt"]
+        if isinstance(a, int) and 0 <= a < len(stream):
+            if comparable(r) != comparable(stream[a]):
+                notes.append(f"{r['episode_id']}: a second, different journal line: dropped (the first is kept)")
+            continue
+        if len(stream) >= attempts:
+            notes.append(f"{r['episode_id']}: beyond the campaign's {attempts} attempts: dropped")
+            continue
+        problem = _first_problem(spec, r, stream, name, oid, schedule)
+        if problem:
+            notes.append(f"{problem}: {name} runs again from attempt {len(stream)}")
+            break
+        stream.append(r)
+    return stream
+
+
+def _say_notes(notes: list[str], limit: int = 20) -> None:
+    for text in notes[:limit]:
+        warn(f"resume: {text}")
+    if len(notes) > limit:
+        warn(f"resume: ... and {len(notes) - limit} more")
+
+
+def verified_records(spec: CampaignSpec) -> list[dict]:
+    """The journal's records that resume keeps: per object, in order, while they obey the rules and their episode
+    file is whole and holds them (see the module docstring). Every record dropped is reported on stderr."""
+    cfg = spec.config
+    schedule = protocol.placement_schedule(cfg.protocol.attempts, cfg.protocol.upright)
+    notes: list[str] = []
+    by_obj = _journal_by_object(spec, notes)
     kept: list[dict] = []
     for name, oid in zip(spec.objects, spec.object_ids):
-        stream: list[dict] = []
-        for r in by_obj[name]:
-            a = r["attempt"]
-            if isinstance(a, int) and 0 <= a < len(stream):
-                if comparable(r) != comparable(stream[a]):
-                    notes.append(f"{r['episode_id']}: a second, different journal line: dropped (the first is kept)")
-                continue
-            if len(stream) >= cfg.protocol.attempts:
-                notes.append(f"{r['episode_id']}: beyond the campaign's {cfg.protocol.attempts} attempts: dropped")
-                continue
-            probs = [v for v in record_problems(r, len(stream), stream, name, oid, cfg, spec.seed, schedule)
-                     if EXHAUSTED not in v]
-            if not probs:
-                path = mcap_path(out, name, a)
-                if (path.exists() or path.is_symlink()) and not path.is_file():
-                    raise InputError(f"--resume: {path} is not a regular file: move it away to redo that episode")
-                fp = file_problem(path, r, decode=False)
-                if fp:
-                    probs = [f"{r['episode_id']}: {fp}"]
-            if probs:
-                notes.append(f"{probs[0]}: {name} runs again from attempt {len(stream)}")
-                break
-            stream.append(r)
-        kept += stream
-    for text in notes[:20]:
-        warn(f"resume: {text}")
-    if len(notes) > 20:
-        warn(f"resume: ... and {len(notes) - 20} more")
+        kept += _verified_stream(spec, name, oid, by_obj[name], schedule, notes)
+    _say_notes(notes)
     return kept
 
 
@@ -170,50 +225,95 @@ class OpenCampaign:
         self.lock.release()
 
 
-def open_campaign(spec: CampaignSpec, resume: bool) -> OpenCampaign:
-    """Lock the campaign directory, write (fresh) or verify (resume) what it holds, and list the remaining work.
-    Refusals (InputError) leave the directory as it was."""
+def _refuse_another_rig(spec: CampaignSpec, old_cfg: Config, old_camp: dict) -> None:
+    """Refuse (InputError) to resume a campaign made with another configuration, seed or objects, by a rig of
+    another behaviour or libraries, or with other object or asset files (its digests)."""
     out = spec.out
-    made: list[Path] = []
-    if resume:
-        if not (out / CONFIG).exists():
-            raise InputError(f"--resume: {out} holds no campaign (no {CONFIG})")
-        lock = CampaignLock.acquire(out, "--out")
-        try:
-            old_cfg, old_camp = read_campaign_config(out)
-            if old_cfg != spec.config or old_camp.get("seed") != spec.seed or \
-                    list(old_camp.get("objects", [])) != list(spec.objects):
-                raise InputError(f"--resume: {out} was made with another configuration "
-                                 f"(seed, objects or settings differ from {out / CONFIG})")
-            why = resume_mismatch(old_camp)
-            if why:
-                raise InputError(f"--resume: {out} cannot be continued by this rig: {why}; the episodes still to "
-                                 f"run would not be the ones its finished episodes belong with (finish it with the "
-                                 f"rig that made it, or start a new campaign)")
-            episodes = out / "episodes"
-            if (episodes.exists() or episodes.is_symlink()) and not episodes.is_dir():
-                raise InputError(f"--resume: {episodes} is not a directory")
-            remove_stale_temporaries(out)
-            kept = verified_records(spec)
-            poses = None
-        except BaseException:
-            lock.release()
-            raise
-    else:
-        refuse_if_written(out)             # a run writing it now: named, as the lock's refusal names it
-        check_fresh_out(out)
-        poses = preflight(spec.config, spec.config_source)     # a table, or searched once per camera and process
-        made = make_dirs(out, "--out")
-        # refused here, the directory belongs to the run that holds the lock: leave it alone
-        lock = CampaignLock.acquire(out, "--out")
-        try:
-            check_fresh_out(out)          # again, under the lock: two fresh runs cannot both pass
-            atomic_write(out / CONFIG, spec.config_text())
-        except BaseException:
-            undo_dirs(made)
-            lock.release()
-            raise
-        kept = []
+    if old_cfg != spec.config or old_camp.get("seed") != spec.seed or \
+            list(old_camp.get("objects", [])) != list(spec.objects):
+        raise InputError(f"--resume: {out} was made with another configuration "
+                         f"(seed, objects or settings differ from {out / CONFIG})")
+    why = resume_mismatch(old_camp)
+    if not why:
+        changed = digest_problems(old_camp)
+        why = changed and changed[0] + (f" (and {len(changed) - 1} more)" if len(changed) > 1 else "")
+    if why:
+        raise InputError(f"--resume: {out} cannot be continued by this rig: {why}; the episodes still to "
+                         f"run would not be the ones its finished episodes belong with (finish it with the "
+                         f"rig that made it, or start a new campaign)")
+
+
+def _record_digests(spec: CampaignSpec, old_camp: dict) -> None:
+    """A campaign made before stamps carried digests: warn that its files cannot be verified, and record the
+    digests of the files it is continued with (``config.toml`` rewritten with them, nothing else changed)."""
+    out = spec.out
+    warn(f"resume: {out / CONFIG} predates the stamp's file digests: the objects' catalogue entries and files "
+         f"and the robot's assets cannot be verified against those its episodes were made with; it continues "
+         f"with the present ones, whose digests it now records")
+    data = tomllib.loads(read_toml_text(out / CONFIG, what="campaign config"))
+    data["campaign"].update(spec.digests if spec.digests is not None else rig_digests(spec.objects))
+    atomic_write(out / CONFIG, tomli_w.dumps(data))
+
+
+def remove_unjournalled_files(out: Path, kept: list[dict]) -> list[Path]:
+    """Remove the episode files that no kept journal line names (a writer killed between the file and its line,
+    or a line resume dropped), saying so in one line: a file is kept only with its verified line, and an attempt
+    still to run writes its file again."""
+    gone = orphan_files(out, kept)
+    for f in gone:
+        f.unlink(missing_ok=True)
+    if gone:
+        names = ", ".join(str(f.relative_to(out)) for f in gone[:3])
+        warn(f"resume: removed {len(gone)} episode file(s) that no kept journal line names ({names}"
+             f"{', ...' if len(gone) > 3 else ''}); the attempts still to run write theirs again")
+    return gone
+
+
+def _open_resumed(spec: CampaignSpec) -> tuple[CampaignLock, list[dict]]:
+    """Lock a campaign to resume, refuse it if this rig cannot continue it, and verify its records."""
+    out = spec.out
+    if not (out / CONFIG).exists():
+        raise InputError(f"--resume: {out} holds no campaign (no {CONFIG})")
+    lock = CampaignLock.acquire(out, "--out")
+    try:
+        old_cfg, old_camp = read_campaign_config(out)
+        _refuse_another_rig(spec, old_cfg, old_camp)
+        episodes = out / "episodes"
+        if (episodes.exists() or episodes.is_symlink()) and not episodes.is_dir():
+            raise InputError(f"--resume: {episodes} is not a directory")
+        remove_stale_temporaries(out)
+        kept = verified_records(spec)
+        remove_unjournalled_files(out, kept)
+        if not has_digests(old_camp):
+            _record_digests(spec, old_camp)
+    except BaseException:
+        lock.release()
+        raise
+    return lock, kept
+
+
+def _open_fresh(spec: CampaignSpec) -> tuple[CampaignLock, list[Path], list]:
+    """Check, create and lock a fresh campaign's directory and write its ``config.toml``; returns the lock, the
+    folders created and the scan poses."""
+    out = spec.out
+    refuse_if_written(out)             # a run writing it now: named, as the lock's refusal names it
+    check_fresh_out(out)
+    poses = preflight(spec.config, spec.config_source)     # a table, or searched once per camera and process
+    made = make_dirs(out, "--out")
+    # refused here, the directory belongs to the run that holds the lock: leave it alone
+    lock = CampaignLock.acquire(out, "--out")
+    try:
+        check_fresh_out(out)          # again, under the lock: two fresh runs cannot both pass
+        atomic_write(out / CONFIG, spec.config_text())
+    except BaseException:
+        undo_dirs(made)
+        lock.release()
+        raise
+    return lock, made, poses
+
+
+def _jobs(spec: CampaignSpec, kept: list[dict], poses: list | None) -> list[ObjectJob]:
+    """The streams left to run: each object's attempts from the first not kept."""
     by_obj: dict[str, list[dict]] = {n: [] for n in spec.objects}
     for r in kept:
         by_obj[r["object"]].append(r)
@@ -230,6 +330,24 @@ def open_campaign(spec: CampaignSpec, resume: bool) -> OpenCampaign:
                               campaign_seed=spec.seed, attempts=p.attempts, upright=p.upright,
                               start_attempt=len(done), history=hist,
                               scan_poses=tuple(poses)))
+    return jobs
+
+
+def open_campaign(spec: CampaignSpec, resume: bool) -> OpenCampaign:
+    """Lock the campaign directory, write (fresh) or verify (resume) what it holds, and list the remaining work.
+    Refusals (InputError) leave the directory as it was."""
+    if resume:
+        lock, kept = _open_resumed(spec)
+        made: list[Path] = []
+        poses = None
+    else:
+        lock, made, poses = _open_fresh(spec)
+        kept = []
+    try:
+        jobs = _jobs(spec, kept, poses)
+    except BaseException:
+        OpenCampaign(spec, lock, kept, [], fresh=not resume, made=tuple(made)).undo()
+        raise
     return OpenCampaign(spec, lock, kept, jobs, fresh=not resume, made=tuple(made))
 
 

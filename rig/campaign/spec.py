@@ -11,6 +11,7 @@ from typing import Any
 import tomli_w
 
 from rig.behaviour import stamp
+from rig.campaign.digests import rig_digests
 from rig.config import Config, load_config
 from rig.errors import MAX_SEED, InputError
 from rig.model.objects import catalog, resolve_objects
@@ -31,6 +32,9 @@ class CampaignSpec:
     seed: int
     out: Path
     config_source: str = "the default configuration"
+    #: the digests of the files the campaign's episodes depend on (:func:`rig.campaign.digests.rig_digests`),
+    #: taken once for all the seeds of a run; None: taken when the stamp is written
+    digests: dict[str, Any] | None = dataclasses.field(default=None, compare=False)
 
     @classmethod
     def from_args(cls, objects: str, attempts: int | None, upright: int | None, seed: int,
@@ -58,12 +62,15 @@ class CampaignSpec:
         ids = {row["name"]: int(row["id"]) for row in catalog()}
         return cls(config=cfg, objects=tuple(names), object_ids=tuple(ids[n] for n in names), seed=int(seed),
                    out=Path(out), config_source="the default configuration" if config_path is None
-                   else f"config {config_path}")
+                   else f"config {config_path}", digests=rig_digests(names))
 
     def campaign_table(self) -> dict[str, Any]:
         """The ``[campaign]`` table of ``config.toml``: the seed, the objects and the stamp of the rig that makes
-        the campaign (:func:`rig.behaviour.stamp`)."""
-        return {"seed": self.seed, "objects": list(self.objects), "object_ids": list(self.object_ids), **stamp()}
+        the campaign: its behaviour and libraries (:func:`rig.behaviour.stamp`) and the digests of the files its
+        episodes depend on (:mod:`rig.campaign.digests`)."""
+        digests = self.digests if self.digests is not None else rig_digests(self.objects)
+        return {"seed": self.seed, "objects": list(self.objects), "object_ids": list(self.object_ids), **stamp(),
+                **digests}
 
     def config_text(self) -> str:
         d = self.config.to_dict()
