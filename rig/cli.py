@@ -264,7 +264,7 @@ def resume_command(a, specs) -> str:
 
 def _cmd_run(a) -> int:
     from rig.campaign.journal import CONFIG
-    from rig.campaign.runner import RunOptions, run_campaigns
+    from rig.campaign.runner import RunOptions, every_try_invalid, run_campaigns
     from rig.campaign.spec import campaign_specs, parse_seeds
     if a.live and a.backend == "ray":
         raise InputError("--live: not with --backend ray (its workers may run on other machines)")
@@ -289,6 +289,10 @@ def _cmd_run(a) -> int:
     else:
         for spec, summary in zip(specs, summaries):
             print(json.dumps({"seed": spec.seed, "out": str(spec.out), **summary["total"]}))
+    why = every_try_invalid(specs, summaries)
+    if why:
+        say(f"error: {why}")
+        return 1
     return 0
 
 

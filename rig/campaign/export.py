@@ -29,8 +29,10 @@ labelled: a campaign that is still running, has a malformed or rule-breaking jou
 is not whole or does not hold its journal line, or an attempt without a labelled try (missing, or invalid after
 the last retry) is refused (exit 2), unless ``allow_incomplete`` (``--allow-incomplete``), which writes the
 labelled attempts and names the others in a warning. The dataset's loaders read objects 1..20 and attempts
-0..74; a note on stderr says when an export holds fewer. ``grasp_ds/`` appears whole or not at all; a failed
-export leaves ``OUT`` as it was (a folder it created is removed).
+0..74; a note on stderr says when an export holds fewer. A campaign without one labelled attempt is refused
+(nothing written). ``grasp_ds/`` appears whole or not at all; a failed export leaves ``OUT`` as it was (a folder it
+created is removed). One export at a time writes into ``OUT`` (a lock on the folder itself), and the temporary
+folder an export killed before its end left there is removed by the next export into it.
 """
 
 from __future__ import annotations
@@ -39,15 +41,17 @@ import contextlib
 import errno
 import json
 import os
+import shutil
 import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from rig.atomic import atomic_dir, make_dirs
+from rig.atomic import atomic_dir, is_temporary, make_dirs
 from rig.campaign.check import episode_problem, readable_campaign
 from rig.campaign.journal import mcap_path
+from rig.campaign.lock import CampaignLock
 from rig.episode.context import draw_generators
 from rig.errors import InputError
 from rig.frames import OPTICAL_R_CAMERA_LINK, T_from_pose_dict, mat_to_quat_wxyz, wxyz_to_xyzw
@@ -103,6 +107,16 @@ def _prepare_to(to: Path) -> list[Path]:
     return make_dirs(to, "--to")
 
 
+def remove_dead_temporaries(to: Path) -> list[Path]:
+    """The temporary ``grasp_ds/`` folders (``.grasp_ds.<random>.tmp``) that an export killed before its rename
+    left in ``to``, removed; called under the lock of ``to``, so none belongs to a live export."""
+    gone = [p for p in to.iterdir() if p.name.startswith(".grasp_ds.") and is_temporary(p.name) and p.is_dir()
+            and not p.is_symlink()]
+    for p in gone:
+        shutil.rmtree(p, ignore_errors=True)
+    return gone
+
+
 def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool = False) -> int:
     """Write the campaign in the real dataset's layout; returns the number of attempts exported."""
     if fmt != "supermarket6dof":
@@ -112,6 +126,9 @@ def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool 
     records = [r for r in camp.records() if r["object"] in camp.objects]
     if not records:
         raise InputError(f"{directory}: the journal holds no episodes")
+    if not any(r["invalid"] is None for r in records):
+        raise InputError(f"{directory}: no attempt to export: none of its {len(records)} journalled attempts has a "
+                         f"labelled try; nothing written")
     missing, unlabelled = gaps["missing"], gaps["unlabelled"]
     if (missing or unlabelled) and not allow_incomplete:
         why = []
@@ -124,7 +141,11 @@ def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool 
                          f"attempts only")
     made = _prepare_to(to)
     try:
-        n = _write(directory, camp, records, to / "grasp_ds")
+        with CampaignLock.acquire(to, "--to", busy="another export is writing into it; wait for it to end"):
+            if (to / "grasp_ds").exists() or (to / "grasp_ds").is_symlink():
+                raise InputError(f"--to {to}: already holds grasp_ds/")     # again, under the lock
+            remove_dead_temporaries(to)
+            n = _write(directory, camp, records, to / "grasp_ds")
     except BaseException:
         for p in made:
             with contextlib.suppress(OSError):

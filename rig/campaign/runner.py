@@ -38,6 +38,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -45,7 +46,7 @@ from typing import Any, Literal
 from threadpoolctl import threadpool_limits
 
 from rig.atomic import atomic_write
-from rig.campaign.journal import SUMMARY, JournalAppender, canonical_order, summarize, write_journal
+from rig.campaign.journal import SUMMARY, JournalAppender, canonical_order, read_journal, summarize, write_journal
 from rig.campaign.pool import LocalPool
 from rig.campaign.progress import Progress
 from rig.campaign.ray_backend import run_ray
@@ -59,7 +60,8 @@ from rig.signals import stop_on_signals
 
 # run_attempt: one attempt with its retries, for callers that run attempts outside a campaign (the physics
 # studies); CampaignSpec: the argument of run_campaign
-__all__ = ["CampaignInterrupted", "CampaignSpec", "RunOptions", "run_attempt", "run_campaign", "run_campaigns"]
+__all__ = ["CampaignInterrupted", "CampaignSpec", "RunOptions", "every_try_invalid", "run_attempt", "run_campaign",
+           "run_campaigns"]
 
 #: A stop signal ended the run (:mod:`rig.signals`: SIGINT, SIGTERM and SIGHUP all take the path of Ctrl-C).
 CampaignInterrupted = Interrupted
@@ -171,6 +173,24 @@ def _run_streams(streams: list[Stream], opts: RunOptions, versions: dict[str, st
                     journal_record(key, record)
     else:
         pool.run(streams, journal_record)
+
+
+def every_try_invalid(specs: list[CampaignSpec], summaries: list[dict[str, Any]]) -> str | None:
+    """Why a finished run labelled nothing (None when some attempt has a labelled try): every try of every
+    attempt of its campaigns ended invalid; the line names the most frequent reason."""
+    if any(s["total"]["valid"] for s in summaries) or not any(s["total"]["attempts"] for s in summaries):
+        return None
+    reasons: Counter[str] = Counter()
+    for spec in specs:
+        for r in read_journal(spec.out):
+            reasons.update(str(t["invalid"]) for t in r.get("retries") or [])
+            reasons[str(r["invalid"])] += 1
+    tries = sum(reasons.values())
+    reason, n = reasons.most_common(1)[0]
+    where = specs[0].out if len(specs) == 1 else specs[0].out.parent
+    return (f"every try ended invalid: {tries} tries of {sum(s['total']['attempts'] for s in summaries)} "
+            f"attempts, none labelled ({n} of them: {reason}); look at the configuration and the objects "
+            f"(`collect.py report {where}` counts the reasons)")
 
 
 def _finish(o: OpenCampaign, ids: dict[str, int], records: list[dict]) -> dict[str, Any]:
