@@ -71,11 +71,12 @@ def _folder_digests(folder: Path) -> dict[str, str]:
     return {f.name: file_digest(f) for f in sorted(folder.iterdir()) if f.is_file()}
 
 
-def object_digests(names, objects_dir=None) -> dict[str, dict[str, str]]:
-    """``{name: {"entry": digest, file name: digest, ...}}`` for the objects ``names``."""
+def object_digests(names, objects_dir=None, entries: list[dict] | None = None) -> dict[str, dict[str, str]]:
+    """``{name: {"entry": digest, file name: digest, ...}}`` for the objects ``names`` (``entries``: the
+    catalogue's, when the caller has read them already)."""
     d = objects_path(objects_dir)
-    entries = {e["name"]: e for e in catalog_entries(d)}
-    return {n: {ENTRY: entry_digest(entries[n]), **_folder_digests(d / n)} for n in names}
+    by_name = {e["name"]: e for e in (entries if entries is not None else catalog_entries(d))}
+    return {n: {ENTRY: entry_digest(by_name[n]), **_folder_digests(d / n)} for n in names}
 
 
 def asset_digests(asset_dir=None) -> dict[str, str]:
@@ -121,7 +122,9 @@ def digest_problems(campaign_table: dict[str, Any]) -> list[str]:
         return []
     names = list(campaign_table.get("objects", []))
     recorded = campaign_table[OBJECT_DIGESTS]
-    now = object_digests([n for n in names if n in {e["name"] for e in catalog_entries()}])
+    entries = catalog_entries()
+    known = {e["name"] for e in entries}
+    now = object_digests([n for n in names if n in known], entries=entries)
     out = []
     for n in names:
         if n not in now:

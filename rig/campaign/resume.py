@@ -2,15 +2,21 @@
 
 One writer per campaign: the directory's lock (:mod:`rig.campaign.lock`) is held from the open to the end of the
 run. A fresh run refuses a directory that already holds a campaign or anything else (the user's files are never
-overwritten), and a configuration whose camera cannot see the workspace from any scan pose, before writing
-anything.
+overwritten), a directory inside another campaign, and a configuration whose camera cannot see the workspace from
+any scan pose, before writing anything.
+
+Resume refuses a campaign made with another configuration, by a rig of another behaviour or libraries
+(:func:`rig.behaviour.resume_mismatch`), or whose objects or robot assets no longer match the digests of its stamp
+(:func:`rig.campaign.digests.digest_problems`); one made before the stamp carried digests is continued with a
+warning, and the digests of the files it continues with are recorded.
 
 Resume verifies what it keeps: every journal line type-checked, each object's records taken in order while they
 obey the protocol's rules (placement, scan pose, seed derived as the campaign derives it, retries, success
 ratio, pool, labels: :func:`rig.campaign.check.record_problems`) and their episode file is whole and holds the
 same record (:func:`rig.campaign.check.file_problem`). From an object's first record that fails, everything is
-run again (each such decision is printed on stderr); a journal line cut by a kill is dropped, and the temporary
-files of an interrupted writer are removed.
+run again (each such decision is printed on stderr); a journal line cut by a kill is dropped, the temporary
+files of an interrupted writer are removed, and so are the episode files that no kept journal line names (one
+line on stderr: an attempt still to run writes its file again).
 """
 
 from __future__ import annotations
