@@ -217,3 +217,19 @@ def test_a_run_whose_every_try_is_invalid_fails_and_says_why(tmp_path, monkeypat
     assert "Traceback" not in r.stderr
     recs = [json.loads(x) for x in (tmp_path / "c" / "episodes.jsonl").read_text().splitlines()]
     assert len(recs) == 2 and all(x["invalid"] for x in recs)
+
+
+def test_a_writer_holding_only_the_lock_file_is_still_refused(tmp_path):
+    """A writer of a file system without directory locks (or an earlier rig) holds ``DIR/.lock`` alone."""
+    import fcntl
+    import os
+    d = tmp_path / "held"
+    d.mkdir()
+    fd = os.open(d / ".lock", os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        refused(collect("run", *ARGS, "--out", d), f"pid {os.getpid()}")
+        assert sorted(p.name for p in d.iterdir()) == [".lock"]
+    finally:
+        os.close(fd)
