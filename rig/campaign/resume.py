@@ -239,14 +239,16 @@ def _refuse_another_rig(spec: CampaignSpec, old_cfg: Config, old_camp: dict) -> 
             list(old_camp.get("objects", [])) != list(spec.objects):
         raise InputError(f"--resume: {out} was made with another configuration "
                          f"(seed, objects or settings differ from {out / CONFIG})")
+    how = "finish it with the rig that made it, or start a new campaign"
     why = resume_mismatch(old_camp)
     if not why:
         changed = digest_problems(old_camp)
-        why = changed and changed[0] + (f" (and {len(changed) - 1} more)" if len(changed) > 1 else "")
+        more = f" (and {len(changed) - 1} more: `collect.py check {out}` lists them)" if len(changed) > 1 else ""
+        why = changed and changed[0] + more
+        how = "restore the files it was made with, or start a new campaign"
     if why:
         raise InputError(f"--resume: {out} cannot be continued by this rig: {why}; the episodes still to "
-                         f"run would not be the ones its finished episodes belong with (finish it with the "
-                         f"rig that made it, or start a new campaign)")
+                         f"run would not be the ones its finished episodes belong with ({how})")
 
 
 def _record_digests(spec: CampaignSpec, old_camp: dict) -> None:
