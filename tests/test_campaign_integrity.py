@@ -233,3 +233,12 @@ def test_a_writer_holding_only_the_lock_file_is_still_refused(tmp_path):
         assert sorted(p.name for p in d.iterdir()) == [".lock"]
     finally:
         os.close(fd)
+
+
+def test_a_second_export_into_the_same_folder_is_refused_while_the_first_writes(made, tmp_path):
+    from rig.campaign.lock import CampaignLock
+    to = tmp_path / "ds"
+    to.mkdir()
+    with CampaignLock.acquire(to, "--to", busy="another export is writing into it; wait for it to end"):
+        refused(collect("export", made / "ref", "--format", "supermarket6dof", "--to", to), "another export")
+    assert list(to.iterdir()) == []
