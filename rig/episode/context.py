@@ -10,14 +10,14 @@ file. Every random draw of an episode comes from a generator spawned from ``spec
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, TypeVar, overload
+from typing import TYPE_CHECKING, TypeVar, overload
 
 import mujoco
 import numpy as np
 
 from rig.config import Config
 from rig.episode.phase import PhaseResult
-from rig.episode.record import EpisodeRecord
+from rig.episode.record import Draws, EpisodeRecord
 from rig.episode.recorder import Recorder
 from rig.episode.scan_poses import scan_poses_for
 from rig.errors import AttemptError
@@ -40,8 +40,9 @@ R = TypeVar("R", bound=PhaseResult)
 
 
 class EpisodeInvalid(AttemptError):
-    """The episode cannot be labelled; the message is the reason recorded in ``invalid``. ``partial``: the result
-    the failing phase got before it gave up, whose line the runner logs before the reason (None: nothing to log)."""
+    """The episode cannot be labelled; the message is the reason recorded in ``invalid`` (as it is). ``partial``:
+    what the failing phase got before it gave up: its record fields and draws go into the record, and its line,
+    unless empty, is logged before the reason (:class:`rig.episode.phase.Unfinished`: fields only)."""
 
     def __init__(self, reason: str, partial: PhaseResult | None = None):
         super().__init__(reason)
@@ -139,8 +140,9 @@ class Rig:
 
 @dataclass
 class EpisodeContext:
-    """One episode in progress. Phases read the rig, the inputs and earlier results, fill in the record, and
-    return their own result (stored here under the phase's name by the runner, looked up by its type)."""
+    """One episode in progress. Phases read the rig, the inputs and earlier results and return their own result
+    (stored here under the phase's name by the runner, looked up by its type); the runner writes the record
+    fields and draws each result gives into ``record`` and ``errors``."""
 
     rig: Rig
     spec: EpisodeSpec
@@ -150,7 +152,7 @@ class EpisodeContext:
     recorder: Recorder
     grip: GripMonitor | None = None
     results: dict[str, PhaseResult] = field(default_factory=dict)
-    errors: dict[str, Any] = field(default_factory=dict)   # the error draws of this episode, for the record
+    errors: Draws = field(default_factory=lambda: Draws())   # the phases' draws so far (written by the runner)
 
     @property
     def config(self) -> Config:

@@ -11,7 +11,8 @@
   below ``protocol.slip_threshold_mm`` and ``protocol.pivot_threshold_deg`` (checked every
   :data:`CHECK_PERIOD_S` of sim time).
 - **Invalid**: a MuJoCo warning or a non-finite state, or the object leaving the scene (below the table or
-  beyond 2 m): :func:`check_physics` raises :class:`EpisodeInvalid` with the reason.
+  beyond 2 m): :func:`check_physics`, which the runner calls after every phase, raises :class:`EpisodeInvalid`
+  with the reason naming the phase (``non-finite state during lift``).
 """
 
 from __future__ import annotations

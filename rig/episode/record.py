@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import Any, TypedDict
 
 from rig.errors import InputError
 
@@ -138,6 +138,40 @@ class EpisodeRecord:
 
     def replace(self, **changes: Any) -> EpisodeRecord:
         return dataclasses.replace(self, **changes)
+
+
+class RecordFields(TypedDict, total=False):
+    """The record fields a phase measures, which the runner writes into the :class:`EpisodeRecord` after the
+    phase (:meth:`rig.episode.phase.PhaseResult.record_fields`); each key is a field of the record."""
+
+    placement_tries: int
+    object_pose: dict
+    camera_pose: dict
+    n_candidates: int
+    candidates_exhausted: bool
+    pool: str
+    candidate_rank: int
+    candidate_score: float
+    replacements: int
+    grasp_pose: dict
+    robot_pose: dict
+    success: bool
+    object_detected: bool
+    stable: bool
+    slip_mm: float
+
+
+class Draws(TypedDict, total=False):
+    """The reality-gap model's draws and measurements of one episode that a phase logs, which the runner adds to
+    the record's ``errors`` in the order the phases give them (:meth:`rig.episode.phase.PhaseResult.draws`)."""
+
+    camera_pose_true: dict
+    camera_error_mm: float
+    camera_error_deg: float
+    grip_force_n: float
+    pad_friction: float
+    pivot_deg: float
+    longest_contact_loss_s: float
 
 
 CONTRACT_KEYS: tuple[str, ...] = tuple(f.name for f in fields(EpisodeRecord) if f.metadata["contract"])

@@ -6,13 +6,17 @@ scan index, success ratio, optionally a given grasp) and the configuration alone
 generators spawned from the seed (:func:`rig.episode.context.draw_generators`).
 
 The phases (:mod:`rig.episode.phases`) run in order; after each, its message is logged (one ``/episode/phase``
-line), the record as it stands is kept for ``/episode/result`` and its wall, simulated and physics time
-recorded (``last_timings``, read by ``bench``). The live view and the episode file are observers
+line), the simulation checked (:func:`rig.episode.labels.check_physics`: a warning, a non-finite state or the
+object out of the scene makes the episode invalid, ``physics warning ... during <phase>``), the record fields
+and draws its result gives (:meth:`rig.episode.phase.PhaseResult.record_fields`, ``draws``) written into the
+record, the record as it stands kept for ``/episode/result`` and its wall, simulated and physics time recorded
+(``last_timings``, read by ``bench``). The live view and the episode file are observers
 (:mod:`rig.episode.observer`) attached to the runner or to one episode: the runner calls them and imports
-neither. A phase that
-raises :class:`EpisodeInvalid` ends the episode with ``invalid`` = the reason and no labels; so does any error
-raised inside the phases once the inputs were checked (``internal: ...``: a motion the arm refuses, a
-degenerate cloud), so one bad episode never stops a campaign.
+neither. A phase that raises :class:`rig.errors.AttemptError` (:class:`EpisodeInvalid`; the arm refusing a
+motion, :class:`rig.robot.arm.MotionError`; a degenerate cloud) ends the episode with ``invalid`` = the reason
+and no labels, so one attempt that cannot be run never stops a campaign. Any other exception is a bug and
+propagates out of :meth:`EpisodeRunner.run_episode`: a campaign stops rather than record it as an invalid
+episode.
 """
 
 from __future__ import annotations
@@ -29,19 +33,20 @@ from rig.config import Config
 from rig.episode import phases as protocol_phases
 from rig.episode.context import EpisodeContext, EpisodeInvalid, EpisodeSpec, Rig, draw_generators
 from rig.episode.grip import GripMonitor
+from rig.episode.labels import check_physics
 from rig.episode.observer import EpisodeObserver
-from rig.episode.phase import Phase
+from rig.episode.phase import Phase, PhaseResult, Unfinished
 from rig.episode.phases.scan import ScanResult
 from rig.episode.record import PLACEMENTS, EpisodeRecord, episode_id
 from rig.episode.recorder import Recorder
-from rig.errors import InputError
+from rig.errors import AttemptError, InputError
 from rig.frames import T_from_pose_dict, pose_dict
 from rig.model.specs import GRIP_FORCE_RANGE_N
-from rig.robot.arm import MotionError
 
 __all__ = ["EpisodeInvalid", "EpisodeRunner", "EpisodeSpec", "check_force"]
 
 PHASES = protocol_phases.PHASE_NAMES
+RECORD_FIELDS = frozenset(f.name for f in dataclasses.fields(EpisodeRecord))
 
 
 def check_force(force_n: float, what: str = "grip force {} N") -> float:
@@ -50,6 +55,26 @@ def check_force(force_n: float, what: str = "grip force {} N") -> float:
     if not lo <= force_n <= hi:
         raise InputError(f"{what.format(force_n)}: outside the 2F-85's {lo:g}-{hi:g} N")
     return float(force_n)
+
+
+def apply_result(ctx: EpisodeContext, result: PhaseResult) -> None:
+    """Write what a phase measured into the episode: its record fields into the record, its draws after the
+    earlier phases' (the record's ``errors``). TypeError for a key that is no field of the record."""
+    for name, value in result.record_fields().items():
+        if name not in RECORD_FIELDS:
+            raise TypeError(f"{type(result).__name__}.record_fields(): {name!r} is no field of the record")
+        setattr(ctx.record, name, value)
+    ctx.errors.update(result.draws())
+
+
+def check_physics_after(scene, name: str, measured: PhaseResult | None, cause: BaseException | None = None
+                        ) -> None:
+    """:func:`rig.episode.labels.check_physics` after phase ``name``: EpisodeInvalid with the physics reason,
+    keeping what the phase had measured (``measured``: its result or partial result) without its line."""
+    try:
+        check_physics(scene, name)
+    except EpisodeInvalid as broken:
+        raise EpisodeInvalid(str(broken), partial=Unfinished.of(measured)) from cause
 
 
 class EpisodeRunner:
@@ -128,64 +153,111 @@ class EpisodeRunner:
 
         ``continue_from``: the context of this runner's last episode, stopped early (``phases``), to go on
         from where its simulation stands with the phases it has not run yet, under ``spec`` (the same episode
-        with a given grasp: :meth:`continue_with_grasp`); its ``wall_time_s`` then counts the rest only."""
+        with a given grasp: :meth:`continue_with_grasp`); its ``wall_time_s`` then counts the rest only.
+
+        An :class:`rig.errors.AttemptError` from a phase makes the episode invalid (its record says why); any
+        other exception propagates (InputError: bad input; anything else: a bug), the scene left as it was."""
         wall0 = time.perf_counter()
+        ctx = self._begin(spec, record_streams, continue_from, observers)
         sc = self.rig.scene
+        todo = [p for p in (self.phases if phases is None else phases) if p.NAME not in ctx.results]
+        timings: dict[str, dict[str, float]] = {}
+        sc.step_hooks.append(ctx.recorder.on_step)
+        sc.step_hooks.append(ctx.grip.on_step)
+        try:
+            if continue_from is None:
+                self._start(ctx)
+            self._run_phases(ctx, todo, timings)
+        finally:
+            sc.step_hooks.remove(ctx.recorder.on_step)
+            sc.step_hooks.remove(ctx.grip.on_step)
+        self._finish(ctx, wall0, timings)
+        return ctx
+
+    def _begin(self, spec: EpisodeSpec, record_streams: bool | None, continue_from: EpisodeContext | None,
+               observers: Sequence[EpisodeObserver]) -> EpisodeContext:
+        """A new episode's context (the rig reset), or ``continue_from`` going on under ``spec``."""
         if continue_from is None:
             force = self._check(spec)
             streams = self.record_streams if record_streams is None else record_streams
             self.rig.reset()
-            sc.physics_wall_s = 0.0
-            ctx = self._new_context(spec, force, streams, (*self.observers, *observers))
-        else:
-            ctx = continue_from
-            ctx.spec = spec
-            if ctx.recorder.enabled:
-                ctx.recorder.observers = (*ctx.recorder.observers, *observers)
-        rec, recorder = ctx.record, ctx.recorder
-        timings: dict[str, dict[str, float]] = {}
-        watching = recorder.observers
-        sc.step_hooks.append(recorder.on_step)
-        sc.step_hooks.append(ctx.grip.on_step)
-        if continue_from is None:
-            for o in watching:
-                o.start(ctx)
-            if recorder.enabled:
-                recorder.sample_tf(sc)
-                recorder.record(sc.data.time, rec)
+            self.rig.scene.physics_wall_s = 0.0
+            return self._new_context(spec, force, streams, (*self.observers, *observers))
+        ctx = continue_from
+        ctx.spec = spec
+        if ctx.recorder.enabled:
+            ctx.recorder.observers = (*ctx.recorder.observers, *observers)
+        return ctx
+
+    def _start(self, ctx: EpisodeContext) -> None:
+        """The observers told of a new episode; the first sample and record at sim time 0."""
+        sc, recorder = self.rig.scene, ctx.recorder
+        for o in recorder.observers:
+            o.start(ctx)
+        if recorder.enabled:
+            recorder.sample_tf(sc)
+            recorder.record(sc.data.time, ctx.record)
+
+    def _run_phases(self, ctx: EpisodeContext, todo: Sequence[Phase], timings: dict[str, dict[str, float]]
+                    ) -> None:
+        """The phases in order, each result written into the record and logged; an AttemptError ends the
+        episode invalid."""
+        sc, recorder = self.rig.scene, ctx.recorder
         mark = [time.perf_counter(), sc.data.time, sc.physics_wall_s]
-        todo = [p for p in (self.phases if phases is None else phases) if p.NAME not in ctx.results]
-        try:
-            for phase in todo:
-                try:
-                    result = phase.run(ctx)
-                finally:
-                    now = time.perf_counter()
-                    timings[phase.NAME] = {"wall_s": now - mark[0], "sim_s": sc.data.time - mark[1],
-                                           "physics_s": sc.physics_wall_s - mark[2]}
-                    mark[:] = [now, sc.data.time, sc.physics_wall_s]
-                ctx.results[phase.NAME] = result
-                recorder.sample_if_new(sc)
-                recorder.phase(sc.data.time, phase.NAME, result.message)
-                for o in watching:
-                    o.outputs(ctx)
-                recorder.record(sc.data.time, rec)
-                if result.ends_episode:
-                    break
-        except (EpisodeInvalid, InputError, MotionError, ValueError, np.linalg.LinAlgError) as e:
-            failed = phase.NAME
+        for phase in todo:
+            try:
+                result = self._run_phase(ctx, phase, timings, mark)
+            except AttemptError as e:
+                self._invalid(ctx, phase.NAME, e)
+                return
+            ctx.results[phase.NAME] = result
+            apply_result(ctx, result)
             recorder.sample_if_new(sc)
-            if isinstance(e, EpisodeInvalid) and e.partial is not None:
-                # the phase gave up with a result so far: its line comes before the reason
-                recorder.phase(sc.data.time, failed, e.partial.message)
-            reason = str(e) if isinstance(e, EpisodeInvalid) else f"internal: {type(e).__name__}: {e}"
-            rec.invalid = reason
-            rec.success = rec.stable = None
-            rec.grip_force_n = rec.slip_mm = None
-            recorder.phase(sc.data.time, "invalid", reason)
-        finally:
-            sc.step_hooks.remove(recorder.on_step)
-            sc.step_hooks.remove(ctx.grip.on_step)
+            recorder.phase(sc.data.time, phase.NAME, result.message)
+            for o in recorder.observers:
+                o.outputs(ctx)
+            recorder.record(sc.data.time, ctx.record)
+            if result.ends_episode:
+                return
+
+    def _run_phase(self, ctx: EpisodeContext, phase: Phase, timings: dict[str, dict[str, float]],
+                   mark: list[float]) -> PhaseResult:
+        """One phase, timed (wall, sim and physics seconds), and the simulation checked after it; the physics
+        check comes first when the phase raised, so a blown-up simulation is reported as that."""
+        sc = self.rig.scene
+        try:
+            try:
+                result = phase.run(ctx)
+            finally:
+                now = time.perf_counter()
+                timings[phase.NAME] = {"wall_s": now - mark[0], "sim_s": sc.data.time - mark[1],
+                                       "physics_s": sc.physics_wall_s - mark[2]}
+                mark[:] = [now, sc.data.time, sc.physics_wall_s]
+        except Exception as e:
+            check_physics_after(sc, phase.NAME, e.partial if isinstance(e, EpisodeInvalid) else None, cause=e)
+            raise
+        check_physics_after(sc, phase.NAME, result)
+        return result
+
+    def _invalid(self, ctx: EpisodeContext, name: str, e: AttemptError) -> None:
+        """Phase ``name`` gave up: what it had measured into the record, its partial line, the reason, and no
+        labels (an EpisodeInvalid's reason as it is; another AttemptError's named by the phase)."""
+        sc, rec, recorder = self.rig.scene, ctx.record, ctx.recorder
+        recorder.sample_if_new(sc)
+        partial = e.partial if isinstance(e, EpisodeInvalid) else None
+        if partial is not None:
+            apply_result(ctx, partial)
+            if partial.message:          # its line comes before the reason
+                recorder.phase(sc.data.time, name, partial.message)
+        reason = str(e) if isinstance(e, EpisodeInvalid) else f"{name}: {e}"
+        rec.invalid = reason
+        rec.success = rec.stable = None
+        rec.grip_force_n = rec.slip_mm = None
+        recorder.phase(sc.data.time, "invalid", reason)
+
+    def _finish(self, ctx: EpisodeContext, wall0: float, timings: dict[str, dict[str, float]]) -> None:
+        """The record's closing fields (contacts, grip force, draws, final pose, times); the observers told."""
+        sc, rec = self.rig.scene, ctx.record
         rec.other_contacts = ctx.grip.other_contacts()
         if rec.invalid is None and rec.success is not None:
             force = ctx.grip.grip_force_n()
@@ -196,9 +268,8 @@ class EpisodeRunner:
         rec.wall_time_s = round(time.perf_counter() - wall0, 4)
         self.last_timings = timings
         self.last_context = ctx
-        for o in watching:
+        for o in ctx.recorder.observers:
             o.finish(ctx)
-        return ctx
 
     def run(self, spec: EpisodeSpec | None = None, *, observers: Sequence[EpisodeObserver] = (),
             **spec_fields: Any) -> dict[str, Any]:

@@ -24,7 +24,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation
 
-from rig.errors import InputError
+from rig.errors import AttemptError, InputError
 from rig.frames import T_inv, make_T, mat_to_quat_wxyz, world_T_optical_from_camera
 from rig.model import specs
 from rig.model.scene import ARM_JOINTS, CAMERA, TCP_SITE, UR5_XML, Scene
@@ -48,8 +48,9 @@ _QUINTIC_PEAK_VEL = 15.0 / 8.0
 _QUINTIC_PEAK_ACC = 10.0 / math.sqrt(3.0)
 
 
-class MotionError(RuntimeError):
-    """A requested motion cannot be executed (unreachable, through a joint limit, or a singularity)."""
+class MotionError(AttemptError, RuntimeError):
+    """A requested motion cannot be executed (unreachable, through a joint limit, or a singularity): the arm
+    refuses it, and the attempt that asked for it cannot be run (an invalid episode, named by its phase)."""
 
 
 def _quintic(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from rig.config import CloudConfig
-from rig.errors import InputError
+from rig.errors import AttemptError, InputError
 from rig.sensing.neighbours import NeighbourTree
 
 
@@ -84,11 +84,24 @@ def box_mask(points: np.ndarray, lo: Any, hi: Any) -> np.ndarray:
     return m
 
 
+class CloudError(AttemptError):
+    """A degenerate cloud: its plane or normals cannot be computed (the reason); the attempt cannot be run."""
+
+
+def _eigh(m: np.ndarray, what: str) -> np.ndarray:
+    """The eigenvectors of the symmetric matrices ``m`` (ascending eigenvalues); CloudError naming ``what``
+    when the decomposition does not converge (a degenerate cloud)."""
+    try:
+        return np.linalg.eigh(m)[1]
+    except np.linalg.LinAlgError as e:
+        raise CloudError(f"degenerate cloud: the {what} cannot be computed ({e})") from None
+
+
 def fit_plane_lsq(points: np.ndarray) -> np.ndarray:
     """Least-squares plane (a, b, c, d), unit normal, through (N >= 3) points."""
     c = points.mean(axis=0)
     q = points - c
-    _, vecs = np.linalg.eigh(q.T @ q)
+    vecs = _eigh(q.T @ q, "table plane")
     n = vecs[:, 0]
     return np.array([n[0], n[1], n[2], -float(n @ c)])
 
@@ -159,7 +172,7 @@ def estimate_normals(query: np.ndarray, support: np.ndarray, radius_m: float, ma
     mean = (nb * w).sum(axis=1) / np.maximum(cnt, 1)[:, None]
     dev = (nb - mean[:, None, :]) * w
     cov = np.einsum("nki,nkj->nij", dev, dev)
-    _, vecs = np.linalg.eigh(cov)
+    vecs = _eigh(cov, "normals")
     normals = vecs[:, :, 0]
     ok = cnt >= 3
     normals[~ok] = 0.0

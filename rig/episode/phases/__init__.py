@@ -4,11 +4,12 @@
 ``place`` -> ``scan`` -> ``candidates`` -> ``select`` -> ``approach`` -> ``close`` -> ``lift`` -> ``shake``.
 
 A phase reads the :class:`rig.episode.context.EpisodeContext` (the rig, the episode's inputs, its generators
-and earlier phases' results), moves the simulation, fills in its part of the record, and returns a typed
-result (a :class:`rig.episode.phase.PhaseResult`, looked up by later phases by its type) whose ``message`` is
-the phase's line on ``/episode/phase``. A phase raises :class:`rig.episode.context.EpisodeInvalid` when the
-episode cannot be labelled (with its result so far as ``partial`` when that has a line to log), and returns a
-result with ``ends_episode`` true when the protocol stops there (a failed lift: no stability test).
+and earlier phases' results), moves the simulation and returns a typed result (a
+:class:`rig.episode.phase.PhaseResult`, looked up by later phases by its type) whose ``message`` is the phase's
+line on ``/episode/phase`` and whose ``record_fields()`` and ``draws()`` the runner writes into the record; the
+runner checks the physics after each phase. A phase raises :class:`rig.episode.context.EpisodeInvalid` when the
+episode cannot be labelled (with what it got so far as ``partial``), and returns a result with
+``ends_episode`` true when the protocol stops there (a failed lift: no stability test).
 """
 
 from rig.episode.phase import Phase

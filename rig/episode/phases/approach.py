@@ -7,12 +7,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rig.episode.context import EpisodeContext, EpisodeInvalid
-from rig.episode.labels import check_physics
+from rig.episode.context import EpisodeContext
 from rig.episode.phase import PhaseResult
 from rig.episode.phases.select import SelectResult
+from rig.episode.record import RecordFields
 from rig.frames import pose_dict
-from rig.robot.arm import MotionError
 from rig.robot.moves import move_via
 from rig.robot.planning import APPROACH_SPEED_M_S
 
@@ -25,20 +24,17 @@ class ApproachResult(PhaseResult):
     message: str = "at the grasp pose"
     ends_episode: bool = False
 
+    def record_fields(self) -> RecordFields:
+        return RecordFields(robot_pose=pose_dict(self.world_T_flange))
+
 
 def run(ctx: EpisodeContext) -> ApproachResult:
     rig = ctx.rig
     sel = ctx.result(SelectResult)
     plan = sel.plan
     move_via(rig.arm, rig.free_space, list(plan.via) + [plan.q_pre], ctx.config.physics.kinematic_free_moves)
-    check_physics(rig.scene, "pre-grasp move")
-    try:
-        # the line planned from the pre-grasp reference, which is exactly where the joint move ended
-        rig.arm.move_linear(sel.world_T_grasp, speed_m_s=APPROACH_SPEED_M_S, path=plan.line)
-    except MotionError as e:
-        raise EpisodeInvalid(f"approach: {e}") from None
-    check_physics(rig.scene, "approach")
+    # the line planned from the pre-grasp reference, which is exactly where the joint move ended (the arm
+    # refusing it is a MotionError: the runner records "approach: <why>")
+    rig.arm.move_linear(sel.world_T_grasp, speed_m_s=APPROACH_SPEED_M_S, path=plan.line)
     sc = rig.scene
-    flange = sc.world_T_site(sc.flange_site_id)
-    ctx.record.robot_pose = pose_dict(flange)
-    return ApproachResult(world_T_flange=flange)
+    return ApproachResult(world_T_flange=sc.world_T_site(sc.flange_site_id))

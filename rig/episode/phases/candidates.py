@@ -12,6 +12,7 @@ from rig.episode.context import EpisodeContext, EpisodeInvalid
 from rig.episode.phase import PhaseResult
 from rig.episode.phases.place import PlaceResult
 from rig.episode.phases.scan import ScanResult
+from rig.episode.record import RecordFields
 from rig.frames import pose_dict
 from rig.grasping.candidates import CandidateError, GraspCandidates, generate_candidates
 
@@ -25,14 +26,20 @@ class CandidatesResult(PhaseResult):
     message: str
     ends_episode: bool = False
 
+    def record_fields(self) -> RecordFields:
+        c = self.candidates
+        if c is None:
+            return RecordFields(pool="given", grasp_pose=pose_dict(self.given_world_T_grasp))
+        # fewer than requested only when every observed point was sampled: the object allows no more
+        return RecordFields(n_candidates=int(c.n_found), candidates_exhausted=bool(
+            c.n_found < c.n_requested and c.stats.get("samples", 0) >= c.stats.get("voxels", 0)))
+
 
 def run(ctx: EpisodeContext) -> CandidatesResult:
     spec = ctx.spec
     if spec.given_grasp:
         w_T_g = (spec.grasp_world_T if spec.grasp_world_T is not None
                  else ctx.result(PlaceResult).world_T_object @ spec.grasp_object_T)
-        ctx.record.pool = "given"
-        ctx.record.grasp_pose = pose_dict(w_T_g)
         return CandidatesResult(candidates=None, given_world_T_grasp=w_T_g,
                                 message="given grasp: no candidates sampled")
     scan = ctx.result(ScanResult)
@@ -44,10 +51,8 @@ def run(ctx: EpisodeContext) -> CandidatesResult:
                                     camera_position=scan.world_T_optical[:3, 3], table_z_m=0.0)
     except CandidateError as e:
         raise EpisodeInvalid(f"candidates: {e}") from None
-    ctx.record.n_candidates = int(cands.n_found)
-    # fewer than requested only when every observed point was sampled: the object allows no more
-    ctx.record.candidates_exhausted = bool(cands.n_found < cands.n_requested and
-                                           cands.stats.get("samples", 0) >= cands.stats.get("voxels", 0))
+    except np.linalg.LinAlgError as e:     # a degenerate cloud: the local frames' eigen-decomposition failed
+        raise EpisodeInvalid(f"candidates: degenerate cloud ({e})") from None
     result = CandidatesResult(candidates=cands, given_world_T_grasp=None,
                               message=f"{cands.n_found} candidates, best score {cands.scores[0]:.3f}"
                               if cands.n_found else "no candidates")

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.episode.context import EpisodeContext
-from rig.episode.labels import check_physics
 from rig.episode.phase import PhaseResult
+from rig.episode.record import Draws
 from rig.model.specs import GRIP_FORCE_RANGE_N
 
 NAME = "close"
@@ -28,8 +28,12 @@ class CloseResult(PhaseResult):
     gap_m: float                     # pad gap when the fingers stopped
     object_detected: bool            # the gripper's status bit
     force_n: float                   # the force the fingers applied
+    pad_friction: float              # the pads' sliding friction for the object's material
     message: str
     ends_episode: bool = False
+
+    def draws(self) -> Draws:
+        return Draws(grip_force_n=round(self.force_n, 3), pad_friction=round(self.pad_friction, 4))
 
 
 def actual_force_n(ctx: EpisodeContext) -> float:
@@ -43,13 +47,10 @@ def run(ctx: EpisodeContext) -> CloseResult:
     rig = ctx.rig
     grip = rig.gripper
     force = actual_force_n(ctx)
-    ctx.errors["grip_force_n"] = round(force, 3)
     ctx.grip.start()
     grip.close(force, ctx.config.gripper.speed_mm_s, contact_timestep_s=ctx.config.physics.close_timestep_s,
                body_id=rig.scene.object_body_id)
     ctx.grip.start_holding()
-    check_physics(rig.scene, "close")
-    ctx.errors["pad_friction"] = round(rig.pad_mu, 4)
     gap, detected = grip.width_m(), grip.object_detected()
-    return CloseResult(gap_m=gap, object_detected=detected, force_n=force,
+    return CloseResult(gap_m=gap, object_detected=detected, force_n=force, pad_friction=rig.pad_mu,
                        message=f"closed: gap {1000 * gap:.1f} mm, object detected {detected}")

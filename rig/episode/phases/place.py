@@ -9,9 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.episode.context import EpisodeContext, EpisodeInvalid
-from rig.episode.labels import check_physics
-from rig.episode.phase import PhaseResult
+from rig.episode.phase import PhaseResult, Unfinished
 from rig.episode.placement import place, set_down
+from rig.episode.record import RecordFields
 from rig.episode.scan_poses import object_in_view
 from rig.frames import pose_dict
 
@@ -25,6 +25,14 @@ class PlaceResult(PhaseResult):
     settle_time_s: float
     message: str
     ends_episode: bool = False
+
+    def record_fields(self) -> RecordFields:
+        return placed_fields(self.tries, self.world_T_object)
+
+
+def placed_fields(tries: int, world_T_object: np.ndarray) -> RecordFields:
+    """The record's placement fields: the placements made and the resting pose (base_link)."""
+    return RecordFields(placement_tries=tries, object_pose=pose_dict(world_T_object))
 
 
 def in_view_test(ctx: EpisodeContext):
@@ -42,15 +50,13 @@ def run(ctx: EpisodeContext) -> PlaceResult:
         res = set_down(rig.scene, rig.obj, spec.placed_world_T_object, cfg, in_view=in_view_test(ctx))
     else:
         res = place(rig.scene, rig.obj, spec.placement, ctx.rngs["place"], cfg, in_view=in_view_test(ctx))
-    ctx.record.placement_tries = res.tries
-    ctx.record.object_pose = pose_dict(res.world_T_object)
-    check_physics(rig.scene, "place")
+    placed = Unfinished(fields=placed_fields(res.tries, res.world_T_object))     # kept when it gives up
     if not res.at_rest:
-        raise EpisodeInvalid("object not at rest after placement")
+        raise EpisodeInvalid("object not at rest after placement", partial=placed)
     if not res.in_workspace:
-        raise EpisodeInvalid("object came to rest outside the workspace")
+        raise EpisodeInvalid("object came to rest outside the workspace", partial=placed)
     if not res.accepted:
         raise EpisodeInvalid(f"object not wholly in view of scan pose {spec.scan_index} after {res.tries} "
-                             f"placements")
+                             f"placements", partial=placed)
     return PlaceResult(world_T_object=res.world_T_object, tries=res.tries, settle_time_s=res.settle_time_s,
                        message=f"{spec.placement}: at rest after {res.settle_time_s:.2f} s, {res.tries} tries")

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.episode.context import EpisodeContext, EpisodeInvalid
-from rig.episode.labels import check_physics
-from rig.episode.phase import PhaseResult
+from rig.episode.phase import PhaseResult, Unfinished
+from rig.episode.record import Draws, RecordFields
+from rig.errors import AttemptError
 from rig.frames import pose_dict
 from rig.robot.moves import move_via
 from rig.sensing.camera import Capture, Cloud, StereoErrors, backproject
@@ -35,6 +36,21 @@ class ScanResult(PhaseResult):
     message: str
     ends_episode: bool = False
 
+    def record_fields(self) -> RecordFields:
+        return RecordFields(camera_pose=pose_dict(self.world_T_optical))
+
+    def draws(self) -> Draws:
+        return camera_error_draws(self.capture.world_T_optical, self.world_T_optical)
+
+
+def camera_error_draws(true_world_T_optical: np.ndarray, believed_world_T_optical: np.ndarray) -> Draws:
+    """The camera's true pose at the scan and the believed pose's error from it (mm, deg)."""
+    err = np.linalg.inv(true_world_T_optical) @ believed_world_T_optical
+    cos = np.clip((np.trace(err[:3, :3]) - 1) / 2, -1, 1)
+    return Draws(camera_pose_true=pose_dict(true_world_T_optical),
+                 camera_error_mm=round(1000 * float(np.linalg.norm(err[:3, 3])), 3),
+                 camera_error_deg=round(float(np.degrees(np.arccos(cos))), 4))
+
 
 def run(ctx: EpisodeContext) -> ScanResult:
     rig, spec = ctx.rig, ctx.spec
@@ -44,21 +60,19 @@ def run(ctx: EpisodeContext) -> ScanResult:
     if via is None:
         raise EpisodeInvalid(f"the path to scan pose {spec.scan_index} is blocked by the object")
     move_via(rig.arm, rig.free_space, via + [pose.q], ctx.config.physics.kinematic_free_moves)
-    check_physics(sc, "scan move")
     t0 = time.perf_counter()
     e = ctx.config.errors
     stereo = StereoErrors(disparity_bias_px=rig.calibration.disparity_bias_px, correlated_px=e.disparity_correlated_px,
                           correlation_px=e.disparity_correlation_px, edge_flying=e.edge_flying)
     cap = rig.camera.capture(sc.data, ctx.rngs["camera"], stereo=stereo)
     believed = rig.believed_world_T_optical(rig.arm.q())
-    ctx.record.camera_pose = pose_dict(believed)
-    ctx.errors["camera_pose_true"] = pose_dict(cap.world_T_optical)
-    err = np.linalg.inv(cap.world_T_optical) @ believed
-    ctx.errors["camera_error_mm"] = round(1000 * float(np.linalg.norm(err[:3, 3])), 3)
-    ctx.errors["camera_error_deg"] = round(float(np.degrees(np.arccos(np.clip((np.trace(err[:3, :3]) - 1) / 2,
-                                                                               -1, 1)))), 4)
     cloud = backproject(cap.depth_m, cap.intrinsics, believed, cap.rgb)
-    proc = preprocess(cloud.points, cloud.colors, ctx.config.cloud, ctx.rngs["cloud"])
+    try:
+        proc = preprocess(cloud.points, cloud.colors, ctx.config.cloud, ctx.rngs["cloud"])
+    except AttemptError as e:       # a degenerate cloud: the capture is kept in the record
+        seen = Unfinished(fields=RecordFields(camera_pose=pose_dict(believed)),
+                          drawn=camera_error_draws(cap.world_T_optical, believed))
+        raise EpisodeInvalid(f"scan: {e}", partial=seen) from None
     rig.planner.perceive(proc.points)            # from now on the planner knows the object as it was seen
     t_s = float(sc.data.time)
     return ScanResult(capture=cap, world_T_optical=believed, cloud=cloud, processed=proc, time_s=t_s,

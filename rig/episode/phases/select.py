@@ -9,8 +9,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from rig.episode.context import EpisodeContext, EpisodeInvalid
-from rig.episode.phase import PhaseResult
+from rig.episode.phase import PhaseResult, Unfinished
 from rig.episode.phases.candidates import CandidatesResult
+from rig.episode.record import RecordFields
 from rig.frames import pose_dict
 from rig.grasping.selection import Selection, select_grasp
 from rig.robot.planning import GraspPlan
@@ -26,9 +27,18 @@ class SelectResult(PhaseResult):
     message: str
     ends_episode: bool = False
 
+    def record_fields(self) -> RecordFields:
+        return RecordFields() if self.selection is None else selection_fields(self.selection)
+
+
+def selection_fields(sel: Selection) -> RecordFields:
+    """The record's fields of the 80% rule's pick: its pool, rank, score, replacements and pose."""
+    return RecordFields(pool=sel.pool, candidate_rank=int(sel.rank), candidate_score=float(sel.score),
+                        replacements=int(sel.replacements), grasp_pose=pose_dict(sel.world_T_grasp))
+
 
 def run(ctx: EpisodeContext) -> SelectResult:
-    rig, rec = ctx.rig, ctx.record
+    rig = ctx.rig
     planner = rig.planner
     cands = ctx.result(CandidatesResult)
     q_scan = rig.arm.q()
@@ -52,11 +62,9 @@ def run(ctx: EpisodeContext) -> SelectResult:
     if sel is None:
         raise EpisodeInvalid("no reachable pick in the pool")
     w_T_g = sel.world_T_grasp
-    rec.pool, rec.candidate_rank, rec.candidate_score = sel.pool, int(sel.rank), float(sel.score)
-    rec.replacements, rec.grasp_pose = int(sel.replacements), pose_dict(w_T_g)
     plan = last[1] if last[0] is w_T_g else planner.plan(w_T_g, q_scan)
     if plan is None:
-        raise EpisodeInvalid("no reachable pick in the pool")
+        raise EpisodeInvalid("no reachable pick in the pool", partial=Unfinished(fields=selection_fields(sel)))
     return SelectResult(world_T_grasp=w_T_g, plan=plan, selection=sel,
                         message=f"pool {sel.pool}, rank {sel.rank}, score {sel.score:.3f}, "
                                 f"{sel.replacements} replaced")

@@ -18,8 +18,9 @@ from dataclasses import dataclass
 
 from rig.config import shake_rates_rad
 from rig.episode.context import EpisodeContext, EpisodeInvalid
-from rig.episode.labels import CHECK_PERIOD_S, check_physics, held, object_in_tcp, object_R_in_tcp
+from rig.episode.labels import CHECK_PERIOD_S, held, object_in_tcp, object_R_in_tcp
 from rig.episode.phase import PhaseResult
+from rig.episode.record import Draws, RecordFields
 from rig.frames import rotation_angle_deg
 
 NAME = "shake"
@@ -37,6 +38,12 @@ class ShakeResult(PhaseResult):
     moves_rad: tuple
     message: str
     ends_episode: bool = False
+
+    def record_fields(self) -> RecordFields:
+        return RecordFields(stable=self.stable, slip_mm=round(self.slip_mm, 3))
+
+    def draws(self) -> Draws:
+        return Draws(pivot_deg=round(self.pivot_deg, 3), longest_contact_loss_s=round(self.longest_contact_loss_s, 3))
 
 
 def run(ctx: EpisodeContext) -> ShakeResult:
@@ -75,7 +82,6 @@ def run(ctx: EpisodeContext) -> ShakeResult:
             raise EpisodeInvalid(f"no room for the stability test on {joint} (at {math.degrees(v):.0f} deg)")
         for delta in moves:
             arm.rotate_joint(joint, delta, speed, max_accel_rad_s2=accel, profile=p.shake_timing)
-            check_physics(sc, "shake")
         arm.wait(SETTLE_S)
     finally:
         unsubscribe()
@@ -84,10 +90,6 @@ def run(ctx: EpisodeContext) -> ShakeResult:
     loss = state["longest_loss"]
     stable = bool(held_at_end and loss <= p.contact_loss_s + 1e-9 and slip_mm <= p.slip_threshold_mm
                   and pivot <= p.pivot_threshold_deg)
-    rec = ctx.record
-    rec.stable, rec.slip_mm = stable, round(slip_mm, 3)
-    ctx.errors["pivot_deg"] = round(pivot, 3)
-    ctx.errors["longest_contact_loss_s"] = round(loss, 3)
     return ShakeResult(stable=stable, slip_mm=slip_mm, pivot_deg=pivot, longest_contact_loss_s=loss,
                        held_at_end=bool(held_at_end), joint=joint, moves_rad=tuple(moves),
                        message=f"{joint} {' '.join(f'{math.degrees(m):+.0f}' for m in moves)} deg: "
