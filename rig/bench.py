@@ -219,7 +219,7 @@ def _campaign(objects: str, attempts: int, upright: int, workers: int) -> dict[s
         recs = read_journal(Path(td) / "c")
         n = s["total"]["attempts"]
         return {"episodes": n, "wall_s": wall, "episodes_per_s": n / wall, "workers_start": start,
-                "episode_wall_s_mean": sum(r["wall_time_s"] for r in recs) / max(n, 1),
+                "episode_wall_s_mean": sum(r.wall_time_s for r in recs) / max(n, 1),
                 "bytes_per_episode": sum(p.stat().st_size for p in (Path(td) / "c" / "episodes").rglob("*.mcap"))
                 / max(n, 1)}
 

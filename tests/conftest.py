@@ -106,7 +106,7 @@ def collect_process(*args, cwd=None, check: bool = False, timeout: float = 900,
 def comparable(directory) -> list[dict]:
     """A campaign's journal without the measured wall times (what two runs of one seed must agree on)."""
     from rig.campaign.journal import read_journal
-    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in read_journal(directory)]
+    return [{k: v for k, v in r.to_json().items() if k != "wall_time_s"} for r in read_journal(directory)]
 
 
 def tree(d) -> dict:

@@ -37,8 +37,8 @@ def fingerprint(out: Path) -> dict:
                                   config_path=None, out=out)
     run_campaign(spec, workers=1, progress=False)
     journal = []
-    for r in read_journal(out):
-        r = dict(r)
+    for rec in read_journal(out):
+        r = rec.to_json()
         r.pop("wall_time_s", None)
         journal.append(r)
     episodes = {}

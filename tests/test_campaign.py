@@ -35,12 +35,12 @@ def test_small_campaign_obeys_the_protocol(reference):
     assert len(recs) == 8
     assert check_campaign(reference) == []
     for r in recs:
-        assert r["scan_index"] == r["attempt"] % 4
-        if r["invalid"] is None:
-            assert isinstance(r["success"], bool) and isinstance(r["stable"], bool)
-            assert not (r["stable"] and not r["success"])
-            assert r["n_candidates"] == 500
-        assert (reference / "episodes" / r["object"] / f"{r['attempt']:03d}.mcap").exists()
+        assert r.scan_index == r.attempt % 4
+        if r.invalid is None:
+            assert isinstance(r.success, bool) and isinstance(r.stable, bool)
+            assert not (r.stable and not r.success)
+            assert r.n_candidates == 500
+        assert (reference / "episodes" / r.object / f"{r.attempt:03d}.mcap").exists()
     summary = json.loads((reference / "summary.json").read_text())
     assert summary["total"]["attempts"] == 8
     r = collect("check", reference)
@@ -298,7 +298,7 @@ def test_report_and_export(reference, tmp_path):
     assert png is not None and png.shape[0] > 100
     out = tmp_path / "ds"
     collect("export", reference, "--format", "supermarket6dof", "--to", out, check=True)
-    recs = [x for x in read_journal(reference) if x["invalid"] is None]
+    recs = [x for x in read_journal(reference) if x.invalid is None]
     files = sorted((out / "grasp_ds" / "json_files").glob("*/*"))
     assert len(files) == len(recs) > 0
     assert all(f.suffix == "" for f in files)          # the dataset's loaders open json_files/<id>/<n> as it is

@@ -55,10 +55,10 @@ def test_the_dataset_yields_the_samples_and_inputs_the_study_trained_on(campaign
     # the same as a fresh load without any cache, and one sample per labelled attempt of the journal
     fresh = GraspDataset(campaign, n_points=256, seed=0)
     _same_samples(ds.samples, fresh.samples)
-    valid = [r for r in read_journal(campaign) if r["invalid"] is None]
+    valid = [r for r in read_journal(campaign) if r.invalid is None]
     assert len(ds) == len(valid) and ds.object_names == {7: "diced_tomatoes_can", 19: "salt"}
     xyz, feats, _ = build_inputs("grasp_frame", ds.samples, gripper_points=256, gripper_seed=0)
-    by_id = {(r["object_id"], r["attempt"]): r for r in valid}
+    by_id = {(r.object_id, r.attempt): r for r in valid}
     for i in range(len(ds)):
         item = ds[i]
         s = ds.samples
@@ -67,10 +67,10 @@ def test_the_dataset_yields_the_samples_and_inputs_the_study_trained_on(campaign
         np.testing.assert_array_equal(item["xyz"], xyz[i])
         np.testing.assert_array_equal(item["feats"], feats[i])
         r = by_id[(item["object_id"], item["attempt"])]
-        assert item["object"] == r["object"] and item["index"] == i
-        assert item["success"] == float(r["success"]) and item["stable"] == float(r["success"] and r["stable"])
-        np.testing.assert_allclose(item["grasp_position"], r["grasp_pose"]["position"], atol=1e-6)
-        q = np.asarray(r["grasp_pose"]["orientation"])
+        assert item["object"] == r.object and item["index"] == i
+        assert item["success"] == float(r.success) and item["stable"] == float(r.success and r.stable)
+        np.testing.assert_allclose(item["grasp_position"], r.grasp_pose["position"], atol=1e-6)
+        q = np.asarray(r.grasp_pose["orientation"])
         np.testing.assert_allclose(item["grasp_quat"], q if q[3] >= 0 else -q, atol=1e-6)
         assert item["points"].dtype == np.float32 and item["points"].shape == (256, 3)
 

@@ -227,7 +227,7 @@ def test_ctrl_c_with_two_workers_stops_at_once(tmp_path):
     assert p.returncode == 1 and "--resume" in last_line(err), err[-2000:]
     # at once: well before the episodes running at the signal could have finished (the slowest journalled one
     # measures this machine's pace), however loaded the machine is
-    slowest_s = max(r["wall_time_s"] for r in read_journal(d))
+    slowest_s = max(r.wall_time_s for r in read_journal(d))
     assert took < max(1.5, 1.5 * slowest_s), (took, slowest_s)
     assert wait_for(lambda: not any(alive(w) for w in workers), timeout=10)
     assert temporaries(d) == []
@@ -335,8 +335,8 @@ def test_resume_verifies_what_it_keeps_and_redoes_what_fails(small, copy, damage
     elif damage == "bad_type":
         _edit_line(copy, "salt/001", seed="12")
     elif damage == "labels":
-        rec = next(r for r in read_journal(copy) if r["episode_id"] == "salt/001")
-        _edit_line(copy, "salt/001", success=not rec["success"], stable=False)
+        rec = next(r for r in read_journal(copy) if r.episode_id == "salt/001")
+        _edit_line(copy, "salt/001", success=not rec.success, stable=False)
     r = collect("run", *ARGS, "--out", copy, "--resume", "--no-progress")
     assert r.returncode == 0, r.stderr[-3000:]
     assert "salt runs again from attempt 1" in r.stderr or "dropped" in r.stderr, r.stderr
@@ -418,8 +418,8 @@ def test_binary_campaign_config(copy):
 
 
 def test_report_and_export_refuse_inconsistent_labels(copy, tmp_path):
-    target = next(r for r in read_journal(copy) if r["invalid"] is None)
-    _edit_line(copy, target["episode_id"], success=False, stable=True)
+    target = next(r for r in read_journal(copy) if r.invalid is None)
+    _edit_line(copy, target.episode_id, success=False, stable=True)
     refused(collect("report", copy), "stable without success")
     refused(collect("export", copy, "--format", "supermarket6dof", "--to", tmp_path / "ds"), "stable without success")
     assert not (tmp_path / "ds").exists()

@@ -142,3 +142,22 @@ def test_no_phase_writes_the_record_or_checks_the_physics_itself():
     found = subprocess.run(["grep", "-rnE", r"ctx\.record\.|ctx\.errors\[|check_physics|\.record\.[a-z_]+ =",
                             str(ROOT / "rig" / "episode" / "phases")], capture_output=True, text=True)
     assert found.stdout == "", found.stdout
+
+
+# ----------------------------------------------------------------------------------------- the journal's records
+
+
+def test_the_journal_gives_typed_records_whose_json_is_the_line(can_runner, tmp_path):
+    from rig.campaign.journal import JOURNAL, JournalAppender, read_journal
+    from rig.episode.record import EpisodeRecord
+
+    line = can_runner.run(attempt=0, placement="upright", scan_index=0, seed=3, success_ratio_before=0.0)
+    with JournalAppender(tmp_path) as j:
+        j.append(line)
+    before = (tmp_path / JOURNAL).read_bytes()
+    (rec,) = read_journal(tmp_path)
+    assert isinstance(rec, EpisodeRecord)
+    assert rec.episode_id == "diced_tomatoes_can/000" and rec.seed == 3 and rec.invalid == line["invalid"]
+    assert rec.to_json() == line                              # the line's values, keys in the same order
+    assert list(rec.to_json()) == list(line)
+    assert (tmp_path / JOURNAL).read_bytes() == before        # reading leaves the journal as it was

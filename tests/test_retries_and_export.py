@@ -65,19 +65,19 @@ def retried(tmp_path_factory):
 
 
 def test_an_invalid_try_is_retried_with_a_fresh_seed_and_recorded(retried):
-    recs = {r["attempt"]: r for r in read_journal(retried)}
-    assert sorted(recs) == [0, 1, 2] and all(r["invalid"] is None for r in recs.values())
+    recs = {r.attempt: r for r in read_journal(retried)}
+    assert sorted(recs) == [0, 1, 2] and all(r.invalid is None for r in recs.values())
     r1 = recs[1]
-    assert r1["retry"] == 1 and r1["seed"] == protocol.episode_seed(SEED, OBJECT_ID, 1, 1)
-    assert r1["retries"] == [{"retry": 0, "seed": protocol.episode_seed(SEED, OBJECT_ID, 1, 0),
+    assert r1.retry == 1 and r1.seed == protocol.episode_seed(SEED, OBJECT_ID, 1, 1)
+    assert r1.retries == [{"retry": 0, "seed": protocol.episode_seed(SEED, OBJECT_ID, 1, 0),
                               "invalid": "object left the table (forced by the test)"}]
-    assert recs[0]["retry"] == 0 and "retries" not in recs[0]
-    assert r1["success_ratio_before"] == protocol.success_ratio([recs[0]])
+    assert recs[0].retry == 0 and "retries" not in recs[0].to_json()
+    assert r1.success_ratio_before == protocol.success_ratio([recs[0].to_json()])
     summary = json.loads((retried / "summary.json").read_text())
     assert summary["total"]["attempts"] == 3 and summary["total"]["invalid_tries"] == 1
     assert check_campaign(retried) == []
     from rig.io.mcap_reader import read_episode
-    assert read_episode(retried / "episodes" / OBJECT / "001.mcap")["record"]["retries"] == r1["retries"]
+    assert read_episode(retried / "episodes" / OBJECT / "001.mcap")["record"]["retries"] == r1.retries
     r = collect("report", retried, check=True)
     assert "Invalid tries retried" in (retried / "report.md").read_text(), r.stdout
     # resume keeps the retried attempt as it is
@@ -104,8 +104,8 @@ def test_an_attempt_invalid_after_the_last_retry_is_reported_and_not_exported(mo
     force_invalid(monkeypatch, {protocol.episode_seed(SEED, OBJECT_ID, 2, k) for k in range(2)})
     d = tmp_path / "c"
     collect("run", *ARGS, "--out", d, "--config", cfg, check=True)
-    r2 = {r["attempt"]: r for r in read_journal(d)}[2]
-    assert r2["invalid"] and r2["retry"] == 1 and len(r2["retries"]) == 1 and r2["success"] is None
+    r2 = {r.attempt: r for r in read_journal(d)}[2]
+    assert r2.invalid and r2.retry == 1 and len(r2.retries) == 1 and r2.success is None
     c = collect("check", d)
     assert c.returncode == 1 and "salt/002: no labelled try: still invalid after 1 retries" in c.stdout, c.stdout
     collect("report", d, check=True)
@@ -212,10 +212,10 @@ def test_the_exported_cloud_is_the_robots_computed_again_from_the_depth_image(re
     cfg = Config()                                   # the campaign's configuration: the defaults
     records = read_journal(retried)
     runner = EpisodeRunner(cfg, OBJECT, record_streams=False,
-                           calibration_seed=int(records[0].get("calibration_seed") or 0))
+                           calibration_seed=int(records[0].calibration_seed or 0))
     try:
         for r in records:
-            a = r["attempt"]
+            a = r.attempt
             doc = json.loads((ds / "json_files" / str(OBJECT_ID) / str(a)).read_text())
             depth_mm = cv2.imread(str(ds / "depth_images" / str(OBJECT_ID) / f"{a}.png"), cv2.IMREAD_UNCHANGED)
             rgb = cv2.imread(str(ds / "rgb_images" / str(OBJECT_ID) / f"{a}.png"))[:, :, ::-1]
@@ -226,14 +226,14 @@ def test_the_exported_cloud_is_the_robots_computed_again_from_the_depth_image(re
             world_T_link = T_from_pos_quat_xyzw(doc["translation"], doc["rotation"])
             world_T_opt = world_T_link.copy()
             world_T_opt[:3, :3] = world_T_link[:3, :3] @ OPTICAL_R_CAMERA_LINK.T
-            np.testing.assert_allclose(world_T_opt, T_from_pose_dict(r["camera_pose"]), atol=1e-12)
+            np.testing.assert_allclose(world_T_opt, T_from_pose_dict(r.camera_pose), atol=1e-12)
             cloud = backproject(depth_mm.astype(np.float64) / 1000.0, intr, world_T_opt, rgb)
             keep = crop_mask(cloud.points, cfg.cloud)
             np.testing.assert_allclose(pcd.points, cloud.points[keep], rtol=0, atol=1e-6)    # float32 in the file
             np.testing.assert_array_equal(pcd.colors, cloud.colors[keep])
 
             # the robot's own cloud of that scan (re-simulated to the scan: every draw comes from the seed)
-            obs = runner.observe(placement=r["placement"], scan_index=r["scan_index"], seed=r["seed"])
+            obs = runner.observe(placement=r.placement, scan_index=r.scan_index, seed=r.seed)
             np.testing.assert_allclose(obs["world_T_optical"], world_T_opt, atol=1e-12)
             robot = obs["cloud"]
             rk = crop_mask(robot.points, cfg.cloud)

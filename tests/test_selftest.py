@@ -26,7 +26,7 @@ def test_selftest_passes_with_one_verdict_line_and_keeps_its_campaign_when_asked
 
     # the re-run finds one byte changed in the episode file it compares with (the check finds it too: a CRC)
     pick = pick_episode(records, ("salt", "soap_box"))
-    assert pick["episode_id"] == "salt/002"
+    assert pick.episode_id == "salt/002"
     path = mcap_path(out, "salt", 2)
     data = bytearray(path.read_bytes())
     at = len(data) // 2
@@ -38,7 +38,7 @@ def test_selftest_passes_with_one_verdict_line_and_keeps_its_campaign_when_asked
     assert check_campaign(out)
 
     # and a journal line that is not what the attempt gives (another success ratio before it)
-    wrong = dict(pick, success_ratio_before=0.25)
+    wrong = pick.replace(success_ratio_before=0.25)
     assert any("success_ratio_before = " in p and "the journal's 0.25" in p
                for p in rerun_problems(out, records, wrong))
 

@@ -115,13 +115,13 @@ def test_the_grasp_frame_puts_the_grasp_point_at_the_origin(campaign, cache):
 
 def test_campaign_samples_carry_the_journal_labels_and_are_cached(campaign, cache):
     s = load_samples(campaign, 256, seed=0, cache_dir=cache, progress=None)
-    recs = {(r["object_id"], r["attempt"]): r for r in read_journal(campaign) if r["invalid"] is None}
+    recs = {(r.object_id, r.attempt): r for r in read_journal(campaign) if r.invalid is None}
     assert len(s) == len(recs) and s.points.shape == (len(s), 256, 3)
     for i in range(len(s)):
         r = recs[(int(s.object_id[i]), int(s.attempt[i]))]
-        assert s.success[i] == r["success"] and s.stable[i] == (r["success"] and r["stable"])
-        assert np.allclose(s.grasp_pos[i], r["grasp_pose"]["position"])
-        q = np.asarray(r["grasp_pose"]["orientation"])
+        assert s.success[i] == r.success and s.stable[i] == (r.success and r.stable)
+        assert np.allclose(s.grasp_pos[i], r.grasp_pose["position"])
+        q = np.asarray(r.grasp_pose["orientation"])
         assert min(np.abs(s.grasp_quat[i] - q).max(), np.abs(s.grasp_quat[i] + q).max()) < 1e-9
     # the cloud is the object on the table, inside the workspace, with unit normals
     assert np.all((s.points[..., 0] >= -0.7) & (s.points[..., 0] <= -0.3))
@@ -236,7 +236,7 @@ def test_the_study_on_a_small_campaign(campaign, tmp_path, capsys):
     assert "fold 1/2 epoch 1/1" in err and "fold 2/2 epoch 1/1" in err
     res = json.loads((out / "results.json").read_text())
     assert res["mode"] == "cv" and set(res["runs"]) == set(REPRESENTATIONS)
-    n = len([r for r in read_journal(campaign) if r["invalid"] is None])
+    n = len([r for r in read_journal(campaign) if r.invalid is None])
     for rep in REPRESENTATIONS:
         for label in ("success", "stable"):
             r = res["runs"][rep][label]

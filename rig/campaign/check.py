@@ -34,7 +34,7 @@ from typing import Any
 from rig.campaign import protocol
 from rig.campaign.journal import JOURNAL, mcap_path, read_campaign_config, read_journal_lines
 from rig.campaign.lock import refuse_if_running
-from rig.config import Config
+from rig.config import Config, ProtocolConfig
 from rig.errors import InputError
 from rig.grasping.selection import choose_pool
 from rig.io.episode_record import decode_metadata_value, jsonable
@@ -106,10 +106,27 @@ def record_problems(r: dict, position: int, history: list[dict], name: str, obje
     """The rules one record of object ``name`` breaks, as the record at ``position`` of its object's stream after
     ``history`` (the records before it)."""
     p = cfg.protocol
-    n_cand = cfg.candidates.n_candidates
+    out = _identity_problems(r, position, name, object_id, p, schedule)
+    retry = r.get("retry") or 0
+    if object_id is not None:
+        out += _seed_problems(r, object_id, campaign_seed, retry)
+    if retry > p.max_retries:
+        out.append(f"{r['episode_id']}: retry {retry} above protocol.max_retries = {p.max_retries}")
+    want_ratio = protocol.success_ratio(history)
+    out += _ratio_problems(r, want_ratio)
+    if r["invalid"] is None:
+        out += _valid_problems(r, want_ratio, cfg)
+    else:
+        out += _invalid_problems(r, retry, p.max_retries)
+    return out
+
+
+def _identity_problems(r: dict, position: int, name: str, object_id: int | None, p: ProtocolConfig,
+                       schedule: list[str]) -> list[str]:
+    """The record's attempt, episode id, object id, placement and scan pose against the stream and the
+    protocol."""
     out: list[str] = []
-    eid = r["episode_id"]
-    a = r["attempt"]
+    eid, a = r["episode_id"], r["attempt"]
     if a != position:
         out.append(f"{eid}: attempt {a} where attempt {position} comes next")
     if eid != protocol.episode_id(name, a):
@@ -121,57 +138,81 @@ def record_problems(r: dict, position: int, history: list[dict], name: str, obje
     if r["scan_index"] != protocol.scan_index(a, p.scan_poses):
         out.append(f"{eid}: scan_index {r['scan_index']} != attempt mod {p.scan_poses} "
                    f"= {protocol.scan_index(a, p.scan_poses)}")
-    retry = r.get("retry") or 0
+    return out
+
+
+def _seed_problems(r: dict, object_id: int, campaign_seed: int, retry: int) -> list[str]:
+    """The record's seed and its earlier tries' seeds against those derived from the campaign seed."""
+    out: list[str] = []
+    eid, a = r["episode_id"], r["attempt"]
     retries = r.get("retries") or []
-    if object_id is not None:
-        if r["seed"] != protocol.episode_seed(campaign_seed, object_id, a, retry):
-            out.append(f"{eid}: seed {r['seed']} is not the one derived from the campaign seed "
-                       f"(attempt {a}, retry {retry})")
-        if [t["retry"] for t in retries] != list(range(retry)):
-            out.append(f"{eid}: retry {retry} but retries lists tries {[t['retry'] for t in retries]} "
-                       f"(expected {list(range(retry))})")
-        for t in retries:
-            if t["seed"] != protocol.episode_seed(campaign_seed, object_id, a, t["retry"]):
-                out.append(f"{eid}: the seed {t['seed']} of try {t['retry']} is not the one derived from the "
-                           f"campaign seed")
-            if not t["invalid"]:
-                out.append(f"{eid}: try {t['retry']} was retried without an invalid reason")
-    if retry > p.max_retries:
-        out.append(f"{eid}: retry {retry} above protocol.max_retries = {p.max_retries}")
-    want_ratio = protocol.success_ratio(history)
+    if r["seed"] != protocol.episode_seed(campaign_seed, object_id, a, retry):
+        out.append(f"{eid}: seed {r['seed']} is not the one derived from the campaign seed "
+                   f"(attempt {a}, retry {retry})")
+    if [t["retry"] for t in retries] != list(range(retry)):
+        out.append(f"{eid}: retry {retry} but retries lists tries {[t['retry'] for t in retries]} "
+                   f"(expected {list(range(retry))})")
+    for t in retries:
+        if t["seed"] != protocol.episode_seed(campaign_seed, object_id, a, t["retry"]):
+            out.append(f"{eid}: the seed {t['seed']} of try {t['retry']} is not the one derived from the "
+                       f"campaign seed")
+        if not t["invalid"]:
+            out.append(f"{eid}: try {t['retry']} was retried without an invalid reason")
+    return out
+
+
+def _ratio_problems(r: dict, want_ratio: float) -> list[str]:
+    """The record's success ratio before it against the one its object's earlier records give."""
     got_ratio = r["success_ratio_before"]
     if not isinstance(got_ratio, (int, float)) or not math.isclose(got_ratio, want_ratio, abs_tol=1e-9):
-        out.append(f"{eid}: success_ratio_before {got_ratio} != {want_ratio:.6f} "
-                   f"(successes / valid attempts so far)")
-    invalid = r["invalid"]
-    if invalid is None:
-        want_pool = "top" if p.selection == "top" else choose_pool(want_ratio, p.success_threshold)
-        if r["pool"] != want_pool:
-            out.append(f"{eid}: pool {r['pool']!r}, the 80% rule at ratio {want_ratio:.3f} says {want_pool!r}")
-        n = r["n_candidates"]
-        if n is None or n > n_cand or (n < n_cand and not r.get("candidates_exhausted")):
-            out.append(f"{eid}: {n} candidates, expected {n_cand}"
-                       + (" (and the sampler was not exhausted)" if n is not None and n < n_cand else ""))
-        rank = r["candidate_rank"]
-        n = n or 0
-        if not isinstance(rank, int):
-            out.append(f"{eid}: candidate_rank {rank!r} is not an integer")
-        elif r["pool"] == "top" and not 0 <= rank < min(p.pool_size, n):
-            out.append(f"{eid}: rank {rank} outside the top {p.pool_size}")
-        elif r["pool"] == "bottom" and not max(0, n - p.pool_size) <= rank < n:
-            out.append(f"{eid}: rank {rank} outside the bottom {p.pool_size} of {n}")
-        if not isinstance(r["success"], bool) or not isinstance(r["stable"], bool):
-            out.append(f"{eid}: a valid episode needs boolean success and stable labels")
-        elif r["stable"] and not r["success"]:
-            out.append(f"{eid}: stable without success")
+        return [f"{r['episode_id']}: success_ratio_before {got_ratio} != {want_ratio:.6f} "
+                f"(successes / valid attempts so far)"]
+    return []
+
+
+def _valid_problems(r: dict, want_ratio: float, cfg: Config) -> list[str]:
+    """A valid record's pool (the 80% rule), candidates, rank and labels."""
+    p, n_cand = cfg.protocol, cfg.candidates.n_candidates
+    out: list[str] = []
+    eid = r["episode_id"]
+    want_pool = "top" if p.selection == "top" else choose_pool(want_ratio, p.success_threshold)
+    if r["pool"] != want_pool:
+        out.append(f"{eid}: pool {r['pool']!r}, the 80% rule at ratio {want_ratio:.3f} says {want_pool!r}")
+    n = r["n_candidates"]
+    if n is None or n > n_cand or (n < n_cand and not r.get("candidates_exhausted")):
+        out.append(f"{eid}: {n} candidates, expected {n_cand}"
+                   + (" (and the sampler was not exhausted)" if n is not None and n < n_cand else ""))
+    out += _rank_problems(r, n or 0, p.pool_size)
+    if not isinstance(r["success"], bool) or not isinstance(r["stable"], bool):
+        out.append(f"{eid}: a valid episode needs boolean success and stable labels")
+    elif r["stable"] and not r["success"]:
+        out.append(f"{eid}: stable without success")
+    return out
+
+
+def _rank_problems(r: dict, n: int, pool_size: int) -> list[str]:
+    """The executed candidate's rank against its pool (the top or the bottom ``pool_size`` of ``n``)."""
+    eid, rank = r["episode_id"], r["candidate_rank"]
+    if not isinstance(rank, int):
+        return [f"{eid}: candidate_rank {rank!r} is not an integer"]
+    if r["pool"] == "top" and not 0 <= rank < min(pool_size, n):
+        return [f"{eid}: rank {rank} outside the top {pool_size}"]
+    if r["pool"] == "bottom" and not max(0, n - pool_size) <= rank < n:
+        return [f"{eid}: rank {rank} outside the bottom {pool_size} of {n}"]
+    return []
+
+
+def _invalid_problems(r: dict, retry: int, max_retries: int) -> list[str]:
+    """An invalid record: no labels, and retried until the protocol's maximum."""
+    out: list[str] = []
+    eid, invalid = r["episode_id"], r["invalid"]
+    if r["success"] is not None or r["stable"] is not None:
+        out.append(f"{eid}: invalid ({invalid}) but carries labels")
+    if retry < max_retries:
+        out.append(f"{eid}: invalid ({invalid}) after {retry} retries, but protocol.max_retries = "
+                   f"{max_retries} allows another try")
     else:
-        if r["success"] is not None or r["stable"] is not None:
-            out.append(f"{eid}: invalid ({invalid}) but carries labels")
-        if retry < p.max_retries:
-            out.append(f"{eid}: invalid ({invalid}) after {retry} retries, but protocol.max_retries = "
-                       f"{p.max_retries} allows another try")
-        else:
-            out.append(f"{eid}: {EXHAUSTED}: still invalid after {retry} retries, the maximum ({invalid})")
+        out.append(f"{eid}: {EXHAUSTED}: still invalid after {retry} retries, the maximum ({invalid})")
     return out
 
 

@@ -148,14 +148,15 @@ def _identity(data: dict, where: str) -> None:
         raise InputError(f"{where}: attempt = {data['attempt']} is negative")
 
 
-def read_journal(directory: Path) -> list[dict]:
-    """The records of the journal, every line type-checked; a last line cut short by a kill is dropped, any
-    other bad line is an InputError naming the file and the line."""
+def read_journal(directory: Path) -> list[EpisodeRecord]:
+    """The records of the journal (typed: read by attribute, ``r.invalid``; ``r.to_json()`` is the line's
+    values), every line type-checked; a last line cut short by a kill is dropped, any other bad line is an
+    InputError naming the file and the line."""
     out = []
     for line in read_journal_lines(directory):
         if line.problem is not None:
             raise InputError(line.problem)
-        out.append(line.record)
+        out.append(EpisodeRecord.from_json(line.record))
     return out
 
 

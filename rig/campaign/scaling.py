@@ -54,7 +54,7 @@ DEFAULT_ATTEMPTS = 6
 
 
 def _comparable(directory: Path) -> list[dict]:
-    return [comparable(r) for r in read_journal(directory)]
+    return [comparable(r.to_json()) for r in read_journal(directory)]
 
 
 def measure_scaling(workers: Sequence[int] = DEFAULT_WORKERS, seeds: Sequence[int] = DEFAULT_SEEDS,
@@ -162,11 +162,11 @@ def campaign_footprint(directory: str | Path) -> dict[str, Any]:
     recs = read_journal(d)
     if not recs:
         raise InputError(f"{d}: no episode in its journal")
-    mcap = sum(mcap_path(d, r["object"], r["attempt"]).stat().st_size for r in recs)
+    mcap = sum(mcap_path(d, r.object, r.attempt).stat().st_size for r in recs)
     journal = (d / JOURNAL).stat().st_size
-    return {"episodes": len(recs), "tries": len(recs) + sum(len(r.get("retries") or []) for r in recs),
+    return {"episodes": len(recs), "tries": len(recs) + sum(len(r.retries or []) for r in recs),
             "mcap_bytes_per_episode": mcap / len(recs), "journal_bytes_per_episode": journal / len(recs),
-            "episode_wall_s_mean": sum(r["wall_time_s"] for r in recs) / len(recs)}
+            "episode_wall_s_mean": sum(r.wall_time_s for r in recs) / len(recs)}
 
 
 def measure_episode_cost(objects: str = "all", attempts: int = 75, workers: int = 2, seed: int = 0,

@@ -29,6 +29,7 @@ from rig.campaign.journal import mcap_path, read_campaign_config, read_journal
 from rig.campaign.runner import run_campaign
 from rig.campaign.spec import CampaignSpec
 from rig.campaign.stream import ObjectJob, StreamRunner
+from rig.episode.record import EpisodeRecord
 from rig.episode.scan_poses import scan_poses_for
 from rig.errors import InputError
 from rig.io.replay import replay_file
@@ -50,23 +51,24 @@ class SelftestResult:
     out: Path | None = None
 
 
-def pick_episode(records: list[dict], objects: tuple[str, ...]) -> dict:
+def pick_episode(records: list[EpisodeRecord], objects: tuple[str, ...]) -> EpisodeRecord:
     """The episode re-run and replayed: the last attempt of the first object (it depends on every earlier one
     through the success ratio)."""
-    mine = [r for r in records if r["object"] == objects[0]]
+    mine = [r for r in records if r.object == objects[0]]
     if not mine:
         raise InputError(f"the campaign has no episode of {objects[0]!r}")
-    return max(mine, key=lambda r: r["attempt"])
+    return max(mine, key=lambda r: r.attempt)
 
 
-def rerun_problems(out: Path, records: list[dict], record: dict) -> list[str]:
+def rerun_problems(out: Path, records: list[EpisodeRecord], record: EpisodeRecord) -> list[str]:
     """Simulate ``record``'s attempt again as the campaign ran it (its configuration, scan poses, seed and success
     ratio): the problems found comparing the new episode file and record with the campaign's."""
     cfg, table = read_campaign_config(out)
     p = cfg.protocol
-    name, attempt = record["object"], int(record["attempt"])
-    earlier = sorted((r for r in records if r["object"] == name and r["attempt"] < attempt), key=lambda r: r["attempt"])
-    job = ObjectJob(config_toml=cfg.to_toml(), object_name=name, object_id=int(record["object_id"]),
+    name, attempt = record.object, int(record.attempt)
+    earlier = sorted((r.to_json() for r in records if r.object == name and r.attempt < attempt),
+                     key=lambda r: r["attempt"])
+    job = ObjectJob(config_toml=cfg.to_toml(), object_name=name, object_id=int(record.object_id),
                     campaign_seed=int(table["seed"]), attempts=p.attempts, upright=p.upright, start_attempt=attempt,
                     history=(), scan_poses=tuple(scan_poses_for(cfg.camera)))
     stream = StreamRunner(job)
@@ -78,13 +80,13 @@ def rerun_problems(out: Path, records: list[dict], record: dict) -> list[str]:
     old = mcap_path(out, name, attempt).read_bytes()
     if data != old:
         at = next((i for i, (a, b) in enumerate(zip(old, data)) if a != b), min(len(old), len(data)))
-        problems.append(f"{record['episode_id']}: simulated again, its episode file differs from byte {at} "
+        problems.append(f"{record.episode_id}: simulated again, its episode file differs from byte {at} "
                         f"({len(data)} bytes, the campaign's {len(old)})")
-    want = {k: v for k, v in record.items() if k != "wall_time_s"}
+    want = {k: v for k, v in record.to_json().items() if k != "wall_time_s"}
     got = {k: v for k, v in new.items() if k != "wall_time_s"}
     for k in sorted(set(want) | set(got)):
         if want.get(k) != got.get(k):
-            problems.append(f"{record['episode_id']}: simulated again, {k} = {got.get(k)!r}, the journal's "
+            problems.append(f"{record.episode_id}: simulated again, {k} = {got.get(k)!r}, the journal's "
                             f"{want.get(k)!r}")
     return problems
 
@@ -121,7 +123,7 @@ def run_selftest(objects: str = DEFAULT_OBJECTS, attempts: int = DEFAULT_ATTEMPT
         if rerun:
             failed.append(("re-run", rerun))
         t0 = time.perf_counter()
-        ok, lines = replay_file(mcap_path(where, pick["object"], int(pick["attempt"])))
+        ok, lines = replay_file(mcap_path(where, pick.object, int(pick.attempt)))
         seconds["replay"] = time.perf_counter() - t0
         if not ok:
             failed.append(("replay", lines[1:] or lines))
@@ -135,7 +137,7 @@ def run_selftest(objects: str = DEFAULT_OBJECTS, attempts: int = DEFAULT_ATTEMPT
     what = (f"{n_ep} episode{'s' if n_ep != 1 else ''} ({n_obj} object{'s' if n_obj > 1 else ''} x "
             f"{spec.config.protocol.attempts} attempts, seed {spec.seed}) in {total:.0f} s")
     if not failed:
-        verdict = (f"selftest: PASS: {what}; check: no violations; {pick['episode_id']} simulated again byte for "
+        verdict = (f"selftest: PASS: {what}; check: no violations; {pick.episode_id} simulated again byte for "
                    f"byte; replay: labels match")
         return SelftestResult(True, verdict, [], seconds, where if keep else None)
     problems = [f"{step}: {p}" for step, ps in failed for p in ps]

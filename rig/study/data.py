@@ -41,13 +41,14 @@ import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from rig.atomic import atomic_path
 from rig.campaign.journal import mcap_path, read_campaign_config, read_journal, seed_campaigns
 from rig.config import CloudConfig
+from rig.episode.record import EpisodeRecord
 from rig.errors import InputError
 from rig.io.mcap_reader import read_episode, scan_streams
 from rig.io.pcd import read_pcd
@@ -200,6 +201,18 @@ def _check_quat(q, where: str) -> np.ndarray:
     return _canonical_quat(q)
 
 
+class _Grasp(NamedTuple):
+    """One sample's grasp, labels and identity: the grasp position (m) and quaternion (x y z w) in base_link,
+    success and stable, the object id and attempt."""
+
+    pos: Any
+    quat: Any
+    success: bool
+    stable: bool
+    object_id: int
+    attempt: int
+
+
 class _Builder:
     """Collects samples row by row."""
 
@@ -209,13 +222,15 @@ class _Builder:
                                                        "stable", "object_id", "attempt", "n_distinct")}
         self.dropped: list[tuple[int, int, str]] = []
 
-    def add(self, points, normals, pos, quat, success, stable, oid, attempt, rng) -> None:
+    def add(self, points, normals, g: _Grasp, rng: np.random.Generator) -> None:
+        """One sample: the cloud (points, normals) resampled to ``n`` points, and its grasp."""
         points = np.asarray(points, np.float64)
         normals = _unit_normals(np.asarray(normals, np.float64), points)
         p, nr = fixed_size(points, normals, self.n, rng)
         for k, v in (("points", p.astype(np.float32)), ("normals", nr.astype(np.float32)),
-                     ("grasp_pos", np.asarray(pos, np.float64)), ("grasp_quat", quat), ("success", bool(success)),
-                     ("stable", bool(stable)), ("object_id", int(oid)), ("attempt", int(attempt)),
+                     ("grasp_pos", np.asarray(g.pos, np.float64)), ("grasp_quat", g.quat),
+                     ("success", bool(g.success)), ("stable", bool(g.stable)), ("object_id", int(g.object_id)),
+                     ("attempt", int(g.attempt)),
                      ("n_distinct", int(points.shape[0]))):
             self.rows[k].append(v)
 
@@ -255,41 +270,41 @@ def episode_depth_cloud(path: Path) -> np.ndarray:
         raise InputError(f"{path}: malformed scan ({type(e).__name__}: {e})") from None
 
 
-def _campaign_digest(d: Path, records: list[dict], n_points: int, seed: int) -> str:
+def _campaign_digest(d: Path, records: list[EpisodeRecord], n_points: int, seed: int) -> str:
     h = hashlib.sha256(f"campaign v{CACHE_VERSION} n{n_points} s{seed}\n".encode())
     for name in ("config.toml", "episodes.jsonl"):
         p = d / name
         h.update(p.read_bytes() if p.exists() else b"-")
     for r in records:
-        p = mcap_path(d, r["object"], int(r["attempt"]))
+        p = mcap_path(d, r.object, int(r.attempt))
         try:
             st = p.stat()
             h.update(f"{p.name} {st.st_size} {st.st_mtime_ns}\n".encode())
         except OSError:
-            h.update(f"{r['object']}/{r['attempt']} missing\n".encode())
+            h.update(f"{r.object}/{r.attempt} missing\n".encode())
     return h.hexdigest()
 
 
 def _load_campaign(d: Path, n_points: int, seed: int, progress: Progress) -> Samples:
     cfg, _ = read_campaign_config(d)
     cloud_cfg = dataclasses.replace(cfg.cloud, downsample_points=int(n_points))
-    records = [r for r in read_journal(d) if r.get("invalid") is None]
+    records = [r for r in read_journal(d) if r.invalid is None]
     if not records:
         raise InputError(f"{d}: the journal holds no valid episodes")
     b = _Builder(n_points)
     names: dict[int, str] = {}
     every = _progress_every(len(records))
     for i, r in enumerate(records):
-        where = f"{d / 'episodes.jsonl'}: episode {r.get('episode_id', i)}"
+        where = f"{d / 'episodes.jsonl'}: episode {r.episode_id}"
         try:
-            oid, attempt = int(r["object_id"]), int(r["attempt"])
-            names[oid] = str(r["object"])
-            gp = r["grasp_pose"]
+            oid, attempt = int(r.object_id), int(r.attempt)
+            names[oid] = str(r.object)
+            gp = r.grasp_pose
             pos = np.asarray(gp["position"], np.float64)
             if pos.shape != (3,) or not np.isfinite(pos).all():
                 raise InputError(f"{where}: grasp position {gp['position']!r} is not 3 finite numbers")
             quat = _check_quat(gp["orientation"], where)
-            success, stable = bool(r["success"]), bool(r["stable"])
+            success, stable = bool(r.success), bool(r.stable)
         except (KeyError, TypeError, ValueError) as e:
             raise InputError(f"{where}: malformed record ({type(e).__name__}: {e})") from None
         path = mcap_path(d, names[oid], attempt)
@@ -300,7 +315,7 @@ def _load_campaign(d: Path, n_points: int, seed: int, progress: Progress) -> Sam
         if proc.empty:
             b.dropped.append((oid, attempt, "no object points after preprocessing"))
         else:
-            b.add(proc.points, proc.normals, pos, quat, success, success and stable, oid, attempt, rng)
+            b.add(proc.points, proc.normals, _Grasp(pos, quat, success, success and stable, oid, attempt), rng)
         if (i + 1) % every == 0 or i + 1 == len(records):
             progress(f"loading {d.name}: {i + 1}/{len(records)} episodes")
     return b.build(names, {"kind": "campaign", "path": str(d)})
@@ -435,8 +450,8 @@ def _load_real(root: Path, n_points: int, seed: int, progress: Progress) -> Samp
         if pts.shape[0] == 0:
             b.dropped.append((oid_dir, attempt, f"no object points in {path.name}"))
         else:
-            b.add(pts, nrm, doc["grasp_pos"], doc["grasp_quat"], doc["success"], doc["stable"], oid_dir, attempt,
-                  rng)
+            b.add(pts, nrm, _Grasp(doc["grasp_pos"], doc["grasp_quat"], doc["success"], doc["stable"], oid_dir,
+                                   attempt), rng)
         if (i + 1) % every == 0 or i + 1 == len(entries):
             progress(f"loading {root.name}: {i + 1}/{len(entries)} attempts")
     used = {int(o) for o in b.rows["object_id"]}
@@ -463,7 +478,7 @@ def load_samples(directory: str | Path, n_points: int = 1024, seed: int = 0, cac
         return pool_samples([load_samples(sub, n_points, seed, cache_dir, progress) for sub in subs], subs, root)
     if kind == "campaign":
         read_campaign_config(root)
-        records = [r for r in read_journal(root) if r.get("invalid") is None]
+        records = [r for r in read_journal(root) if r.invalid is None]
         digest = _campaign_digest(root, records, n_points, seed)
     else:
         digest = _real_digest(root, _real_entries(root), n_points, seed)
@@ -527,7 +542,7 @@ def count_attempts(directory: str | Path) -> int:
         return sum(count_attempts(sub) for sub in run_campaigns(root))
     if kind == "campaign":
         read_campaign_config(root)
-        return sum(1 for r in read_journal(root) if r.get("invalid") is None)
+        return sum(1 for r in read_journal(root) if r.invalid is None)
     return len(_real_entries(root))
 
 
