@@ -3,8 +3,10 @@
 - :class:`InputError`: bad input from the user (the command line's exit 2, one ``error:`` line naming the
   offending value); nothing was written.
 - :class:`AttemptError`: an attempt that cannot be run to its labels (the episode is invalid, its reason recorded
-  in ``invalid``; :class:`rig.episode.context.EpisodeInvalid`); a campaign tries it again with the next retry's
-  seed.
+  in ``invalid``: :class:`rig.episode.context.EpisodeInvalid`, the arm refusing a motion
+  :class:`rig.robot.arm.MotionError`, a degenerate cloud :class:`rig.sensing.cloud.CloudError`); a campaign
+  tries it again with the next retry's seed. It is the only error that makes an attempt invalid: any other
+  exception raised in an episode is a bug and propagates (the campaign stops).
 - :class:`Interrupted`: a stop signal (SIGINT, SIGTERM, SIGHUP) ended the command (:mod:`rig.signals`); it takes
   the path of Ctrl-C (exit 1, every finished episode kept).
 

@@ -161,3 +161,13 @@ def test_the_journal_gives_typed_records_whose_json_is_the_line(can_runner, tmp_
     assert rec.to_json() == line                              # the line's values, keys in the same order
     assert list(rec.to_json()) == list(line)
     assert (tmp_path / JOURNAL).read_bytes() == before        # reading leaves the journal as it was
+
+
+def test_a_record_read_from_a_line_gives_that_line_back_even_with_keys_it_lacks(can_runner):
+    from rig.episode.record import EpisodeRecord
+
+    line = can_runner.run(attempt=0, placement="upright", scan_index=0, seed=3, success_ratio_before=0.0)
+    older = {k: v for k, v in line.items() if k not in ("camera_pose", "final_object_pose")}   # not in the contract
+    rec = EpisodeRecord.from_json(older)
+    assert rec.camera_pose is None and rec.to_json() == older
+    assert EpisodeRecord.from_json(line).to_json() == line

@@ -35,6 +35,7 @@ from rig.campaign import protocol
 from rig.campaign.journal import JOURNAL, mcap_path, read_campaign_config, read_journal_lines
 from rig.campaign.lock import refuse_if_running
 from rig.config import Config, ProtocolConfig
+from rig.episode.record import EpisodeRecord
 from rig.errors import InputError
 from rig.grasping.selection import choose_pool
 from rig.io.episode_record import decode_metadata_value, jsonable
@@ -73,7 +74,7 @@ def mcap_problem(path: Path, episode_id: str) -> str | None:
     return None
 
 
-def file_problem(path: Path, record: dict, decode: bool = True) -> str | None:
+def file_problem(path: Path, record: EpisodeRecord, decode: bool = True) -> str | None:
     """The full check of one episode file against its journal line: None if the file is whole (both magics,
     every CRC, every record parsed, with ``decode`` every message decoded with its schema) and its episode record
     (``/episode/result`` and the ``episode`` metadata) equals the line less ``wall_time_s``; else what is wrong."""
@@ -84,7 +85,7 @@ def file_problem(path: Path, record: dict, decode: bool = True) -> str | None:
     except InputError as e:
         text = str(e)
         return text[len(str(path)) + 2:] if text.startswith(f"{path}: ") else text
-    return episode_problem(ep, record)
+    return episode_problem(ep, record.to_json())
 
 
 def episode_problem(ep: dict, record: dict) -> str | None:
@@ -101,53 +102,53 @@ def episode_problem(ep: dict, record: dict) -> str | None:
     return None
 
 
-def record_problems(r: dict, position: int, history: list[dict], name: str, object_id: int | None,
+def record_problems(r: EpisodeRecord, position: int, history: list[EpisodeRecord], name: str, object_id: int | None,
                     cfg: Config, campaign_seed: int, schedule: list[str]) -> list[str]:
     """The rules one record of object ``name`` breaks, as the record at ``position`` of its object's stream after
     ``history`` (the records before it)."""
     p = cfg.protocol
     out = _identity_problems(r, position, name, object_id, p, schedule)
-    retry = r.get("retry") or 0
+    retry = r.retry or 0
     if object_id is not None:
         out += _seed_problems(r, object_id, campaign_seed, retry)
     if retry > p.max_retries:
-        out.append(f"{r['episode_id']}: retry {retry} above protocol.max_retries = {p.max_retries}")
-    want_ratio = protocol.success_ratio(history)
+        out.append(f"{r.episode_id}: retry {retry} above protocol.max_retries = {p.max_retries}")
+    want_ratio = protocol.success_ratio_of(history)
     out += _ratio_problems(r, want_ratio)
-    if r["invalid"] is None:
+    if r.invalid is None:
         out += _valid_problems(r, want_ratio, cfg)
     else:
         out += _invalid_problems(r, retry, p.max_retries)
     return out
 
 
-def _identity_problems(r: dict, position: int, name: str, object_id: int | None, p: ProtocolConfig,
+def _identity_problems(r: EpisodeRecord, position: int, name: str, object_id: int | None, p: ProtocolConfig,
                        schedule: list[str]) -> list[str]:
     """The record's attempt, episode id, object id, placement and scan pose against the stream and the
     protocol."""
     out: list[str] = []
-    eid, a = r["episode_id"], r["attempt"]
+    eid, a = r.episode_id, r.attempt
     if a != position:
         out.append(f"{eid}: attempt {a} where attempt {position} comes next")
     if eid != protocol.episode_id(name, a):
         out.append(f"{eid}: episode_id does not match object/attempt {protocol.episode_id(name, a)}")
-    if object_id is not None and r["object_id"] != object_id:
-        out.append(f"{eid}: object_id {r['object_id']} != {object_id}")
-    if 0 <= a < p.attempts and r["placement"] != schedule[a]:
-        out.append(f"{eid}: placement {r['placement']!r}, the schedule says {schedule[a]!r}")
-    if r["scan_index"] != protocol.scan_index(a, p.scan_poses):
-        out.append(f"{eid}: scan_index {r['scan_index']} != attempt mod {p.scan_poses} "
+    if object_id is not None and r.object_id != object_id:
+        out.append(f"{eid}: object_id {r.object_id} != {object_id}")
+    if 0 <= a < p.attempts and r.placement != schedule[a]:
+        out.append(f"{eid}: placement {r.placement!r}, the schedule says {schedule[a]!r}")
+    if r.scan_index != protocol.scan_index(a, p.scan_poses):
+        out.append(f"{eid}: scan_index {r.scan_index} != attempt mod {p.scan_poses} "
                    f"= {protocol.scan_index(a, p.scan_poses)}")
     return out
 
 
-def _seed_problems(r: dict, object_id: int, campaign_seed: int, retry: int) -> list[str]:
+def _seed_problems(r: EpisodeRecord, object_id: int, campaign_seed: int, retry: int) -> list[str]:
     """The record's seed and its earlier tries' seeds against those derived from the campaign seed."""
     out: list[str] = []
-    eid, a = r["episode_id"], r["attempt"]
-    retries = r.get("retries") or []
-    if r["seed"] != protocol.episode_seed(campaign_seed, object_id, a, retry):
-        out.append(f"{eid}: seed {r['seed']} is not the one derived from the campaign seed "
+    eid, a = r.episode_id, r.attempt
+    retries = r.retries or []
+    if r.seed != protocol.episode_seed(campaign_seed, object_id, a, retry):
+        out.append(f"{eid}: seed {r.seed} is not the one derived from the campaign seed "
                    f"(attempt {a}, retry {retry})")
     if [t["retry"] for t in retries] != list(range(retry)):
         out.append(f"{eid}: retry {retry} but retries lists tries {[t['retry'] for t in retries]} "
@@ -161,52 +162,52 @@ def _seed_problems(r: dict, object_id: int, campaign_seed: int, retry: int) -> l
     return out
 
 
-def _ratio_problems(r: dict, want_ratio: float) -> list[str]:
+def _ratio_problems(r: EpisodeRecord, want_ratio: float) -> list[str]:
     """The record's success ratio before it against the one its object's earlier records give."""
-    got_ratio = r["success_ratio_before"]
+    got_ratio = r.success_ratio_before
     if not isinstance(got_ratio, (int, float)) or not math.isclose(got_ratio, want_ratio, abs_tol=1e-9):
-        return [f"{r['episode_id']}: success_ratio_before {got_ratio} != {want_ratio:.6f} "
+        return [f"{r.episode_id}: success_ratio_before {got_ratio} != {want_ratio:.6f} "
                 f"(successes / valid attempts so far)"]
     return []
 
 
-def _valid_problems(r: dict, want_ratio: float, cfg: Config) -> list[str]:
+def _valid_problems(r: EpisodeRecord, want_ratio: float, cfg: Config) -> list[str]:
     """A valid record's pool (the 80% rule), candidates, rank and labels."""
     p, n_cand = cfg.protocol, cfg.candidates.n_candidates
     out: list[str] = []
-    eid = r["episode_id"]
+    eid = r.episode_id
     want_pool = "top" if p.selection == "top" else choose_pool(want_ratio, p.success_threshold)
-    if r["pool"] != want_pool:
-        out.append(f"{eid}: pool {r['pool']!r}, the 80% rule at ratio {want_ratio:.3f} says {want_pool!r}")
-    n = r["n_candidates"]
-    if n is None or n > n_cand or (n < n_cand and not r.get("candidates_exhausted")):
+    if r.pool != want_pool:
+        out.append(f"{eid}: pool {r.pool!r}, the 80% rule at ratio {want_ratio:.3f} says {want_pool!r}")
+    n = r.n_candidates
+    if n is None or n > n_cand or (n < n_cand and not r.candidates_exhausted):
         out.append(f"{eid}: {n} candidates, expected {n_cand}"
                    + (" (and the sampler was not exhausted)" if n is not None and n < n_cand else ""))
     out += _rank_problems(r, n or 0, p.pool_size)
-    if not isinstance(r["success"], bool) or not isinstance(r["stable"], bool):
+    if not isinstance(r.success, bool) or not isinstance(r.stable, bool):
         out.append(f"{eid}: a valid episode needs boolean success and stable labels")
-    elif r["stable"] and not r["success"]:
+    elif r.stable and not r.success:
         out.append(f"{eid}: stable without success")
     return out
 
 
-def _rank_problems(r: dict, n: int, pool_size: int) -> list[str]:
+def _rank_problems(r: EpisodeRecord, n: int, pool_size: int) -> list[str]:
     """The executed candidate's rank against its pool (the top or the bottom ``pool_size`` of ``n``)."""
-    eid, rank = r["episode_id"], r["candidate_rank"]
+    eid, rank = r.episode_id, r.candidate_rank
     if not isinstance(rank, int):
         return [f"{eid}: candidate_rank {rank!r} is not an integer"]
-    if r["pool"] == "top" and not 0 <= rank < min(pool_size, n):
+    if r.pool == "top" and not 0 <= rank < min(pool_size, n):
         return [f"{eid}: rank {rank} outside the top {pool_size}"]
-    if r["pool"] == "bottom" and not max(0, n - pool_size) <= rank < n:
+    if r.pool == "bottom" and not max(0, n - pool_size) <= rank < n:
         return [f"{eid}: rank {rank} outside the bottom {pool_size} of {n}"]
     return []
 
 
-def _invalid_problems(r: dict, retry: int, max_retries: int) -> list[str]:
+def _invalid_problems(r: EpisodeRecord, retry: int, max_retries: int) -> list[str]:
     """An invalid record: no labels, and retried until the protocol's maximum."""
     out: list[str] = []
-    eid, invalid = r["episode_id"], r["invalid"]
-    if r["success"] is not None or r["stable"] is not None:
+    eid, invalid = r.episode_id, r.invalid
+    if r.success is not None or r.stable is not None:
         out.append(f"{eid}: invalid ({invalid}) but carries labels")
     if retry < max_retries:
         out.append(f"{eid}: invalid ({invalid}) after {retry} retries, but protocol.max_retries = "
@@ -244,13 +245,14 @@ class Campaign:
     def malformed(self) -> list[str]:
         return [ln.problem for ln in self.lines if ln.problem is not None]
 
-    def records(self) -> list[dict]:
-        return [ln.record for ln in self.lines if ln.problem is None]
+    def records(self) -> list[EpisodeRecord]:
+        """The well-formed lines' records, in journal order."""
+        return [EpisodeRecord.from_json(ln.record) for ln in self.lines if ln.problem is None]
 
-    def by_object(self) -> dict[str, list[dict]]:
-        out: dict[str, list[dict]] = {}
+    def by_object(self) -> dict[str, list[EpisodeRecord]]:
+        out: dict[str, list[EpisodeRecord]] = {}
         for r in self.records():
-            out.setdefault(r["object"], []).append(r)
+            out.setdefault(r.object, []).append(r)
         return out
 
     def rule_problems(self, complete: bool = True) -> list[str]:
@@ -262,8 +264,8 @@ class Campaign:
             if name not in self.objects:
                 out.append(f"{name}: object not in the campaign's objects")
         for name in self.objects:
-            rs = sorted(by_obj.get(name, []), key=lambda r: r["attempt"])
-            attempts = [r["attempt"] for r in rs]
+            rs = sorted(by_obj.get(name, []), key=lambda r: r.attempt)
+            attempts = [r.attempt for r in rs]
             if attempts != list(range(p.attempts)):
                 dup = sorted({a for a in attempts if attempts.count(a) > 1})
                 miss = sorted(set(range(p.attempts)) - set(attempts))
@@ -272,26 +274,26 @@ class Campaign:
                     out.append(f"{name}: attempts are not 0..{p.attempts - 1} once each (missing "
                                f"{miss[:10]}{'...' if len(miss) > 10 else ''}, duplicated {dup}, extra {extra})")
             if complete:
-                n_up = sum(1 for r in rs if r["placement"] == "upright")
-                n_drop = sum(1 for r in rs if r["placement"] == "drop")
+                n_up = sum(1 for r in rs if r.placement == "upright")
+                n_drop = sum(1 for r in rs if r.placement == "drop")
                 if n_up != p.upright or n_drop != p.attempts - p.upright:
                     out.append(f"{name}: {n_up} upright / {n_drop} drop placements, expected "
                                f"{p.upright} / {p.attempts - p.upright}")
-            history: list[dict] = []
+            history: list[EpisodeRecord] = []
             seen: set[int] = set()
             for r in rs:
-                if r["attempt"] in seen:
+                if r.attempt in seen:
                     continue          # a duplicate: reported above
-                seen.add(r["attempt"])
-                out += record_problems(r, r["attempt"], history, name, self.object_ids.get(name), self.config,
+                seen.add(r.attempt)
+                out += record_problems(r, r.attempt, history, name, self.object_ids.get(name), self.config,
                                        self.seed, self.schedule)
                 history.append(r)
         return out
 
 
-def orphan_files(directory: Path, records: list[dict]) -> list[Path]:
+def orphan_files(directory: Path, records: list[EpisodeRecord]) -> list[Path]:
     """Episode files under ``episodes/`` that no journal line names."""
-    named = {mcap_path(directory, r["object"], r["attempt"]) for r in records}
+    named = {mcap_path(directory, r.object, r.attempt) for r in records}
     root = Path(directory) / "episodes"
     if not root.is_dir():
         return []
@@ -310,13 +312,13 @@ def check_campaign(directory: Path, check_files: bool = True, quick: bool = Fals
     if check_files:
         seen: set[str] = set()
         for r in camp.records():
-            if r["object"] not in camp.objects or r["episode_id"] in seen:
+            if r.object not in camp.objects or r.episode_id in seen:
                 continue
-            seen.add(r["episode_id"])
-            path = mcap_path(d, r["object"], r["attempt"])
-            prob = mcap_problem(path, r["episode_id"]) if quick else file_problem(path, r)
+            seen.add(r.episode_id)
+            path = mcap_path(d, r.object, r.attempt)
+            prob = mcap_problem(path, r.episode_id) if quick else file_problem(path, r)
             if prob:
-                out.append(f"{r['episode_id']}: {prob}")
+                out.append(f"{r.episode_id}: {prob}")
         for f in orphan_files(d, camp.records()):
             out.append(f"{f.relative_to(d)}: an episode file without a journal line")
     return out
@@ -341,10 +343,10 @@ def readable_campaign(directory: Path, command: str) -> tuple[Campaign, dict[str
     missing, unlabelled = {}, {}
     for name in camp.objects:
         rs = by_obj.get(name, [])
-        have = {r["attempt"] for r in rs}
+        have = {r.attempt for r in rs}
         if len(have) < n:
             missing[name] = sorted(set(range(n)) - have)
-        bad_a = sorted(r["attempt"] for r in rs if r["invalid"] is not None)
+        bad_a = sorted(r.attempt for r in rs if r.invalid is not None)
         if bad_a:
             unlabelled[name] = bad_a
     return camp, {"missing": missing, "unlabelled": unlabelled}

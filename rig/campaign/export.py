@@ -46,9 +46,10 @@ import cv2
 import numpy as np
 
 from rig.atomic import atomic_dir, make_dirs
-from rig.campaign.check import episode_problem, readable_campaign
+from rig.campaign.check import Campaign, episode_problem, readable_campaign
 from rig.campaign.journal import mcap_path
 from rig.episode.context import draw_generators
+from rig.episode.record import EpisodeRecord
 from rig.errors import InputError
 from rig.frames import OPTICAL_R_CAMERA_LINK, T_from_pose_dict, mat_to_quat_wxyz, wxyz_to_xyzw
 from rig.io.mcap_reader import read_episode, scan_streams
@@ -109,7 +110,7 @@ def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool 
         raise InputError(f"--format {fmt!r}: only supermarket6dof is known")
     directory, to = Path(directory), Path(to)
     camp, gaps = readable_campaign(directory, "export")
-    records = [r for r in camp.records() if r["object"] in camp.objects]
+    records = [r for r in camp.records() if r.object in camp.objects]
     if not records:
         raise InputError(f"{directory}: the journal holds no episodes")
     missing, unlabelled = gaps["missing"], gaps["unlabelled"]
@@ -140,23 +141,23 @@ def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool 
     return n
 
 
-def _write(directory, camp, records, root) -> int:
+def _write(directory: Path, camp: Campaign, records: list[EpisodeRecord], root: Path) -> int:
     n = 0
     with atomic_dir(root) as tmp:           # grasp_ds/ appears whole or not at all
         for sub in FOLDERS:
             (tmp / sub).mkdir()
         for r in records:
-            if r["invalid"] is not None:
+            if r.invalid is not None:
                 continue
-            oid, a = int(r["object_id"]), int(r["attempt"])
-            path = mcap_path(directory, r["object"], a)
+            oid, a = int(r.object_id), int(r.attempt)
+            path = mcap_path(directory, r.object, a)
             ep = read_episode(path, decode=False)
-            prob = episode_problem(ep, r)
+            prob = episode_problem(ep, r.to_json())
             if prob:
                 raise InputError(f"{path}: {prob}")
             # the robot's cloud, computed again from the depth image, its calibration and the record's camera pose
             scan = scan_streams(ep, path, camp.config.cloud, frame_tree=False)
-            T_from_pose_dict(r["grasp_pose"])  # a malformed pose fails here, not in a user's loader
+            T_from_pose_dict(r.grasp_pose)  # a malformed pose fails here, not in a user's loader
             # the camera pose the robot believed (the one its cloud was computed with), as the real dataset holds
             # its calibrated transform; a record without it gives the frame tree's
             world_T_opt = np.asarray(scan["cloud_world_T_optical"], float)
@@ -167,9 +168,9 @@ def _write(directory, camp, records, root) -> int:
                    "translation": [float(v) for v in world_T_opt[:3, 3]],
                    "rotation": [float(v) for v in q_xyzw],
                    "camera_info": Intrinsics(**scan["camera_info"]).camera_info_dict(stamp_ns=t_ns),
-                   "grasp_pose": pose_stamped(r["grasp_pose"], t_ns=t_ns),
-                   "robot_pose": pose_stamped(r["robot_pose"], t_ns=t_ns),
-                   "success": int(bool(r["success"])), "stable_success": int(bool(r["stable"]))}
+                   "grasp_pose": pose_stamped(r.grasp_pose, t_ns=t_ns),
+                   "robot_pose": pose_stamped(r.robot_pose, t_ns=t_ns),
+                   "success": int(bool(r.success)), "stable_success": int(bool(r.stable))}
             for sub in FOLDERS:
                 (tmp / sub / str(oid)).mkdir(exist_ok=True)
             dataset_path(tmp, "json_files", oid, a).write_text(json.dumps(doc, indent=1))
@@ -180,7 +181,7 @@ def _write(directory, camp, records, root) -> int:
                     raise OSError(errno.EIO, "cannot write the image", str(dest))
             write_pcd(dataset_path(tmp, "point_clouds", oid, a), scan["points"], scan.get("colors"))
             proc = preprocess(scan["points"], scan.get("colors"), camp.config.cloud,
-                              draw_generators(int(r["seed"]))["cloud"])
+                              draw_generators(int(r.seed))["cloud"])
             write_pcd(dataset_path(tmp, "point_clouds_processed", oid, a), proc.points, normals=proc.normals)
             n += 1
     return n

@@ -23,7 +23,7 @@ from typing import Any
 
 from rig.atomic import atomic_write
 from rig.config import Config, config_from_dict, read_toml_text
-from rig.episode.record import IDENTITY_KEYS, EpisodeRecord
+from rig.episode.record import EpisodeRecord
 from rig.errors import InputError
 
 JOURNAL = "episodes.jsonl"
@@ -132,20 +132,11 @@ def read_journal_lines(directory: Path) -> list[JournalLine]:
             continue
         try:
             EpisodeRecord.from_json(data, where=where)
-            _identity(data, where)
         except InputError as e:
             out.append(JournalLine(i + 1, data if isinstance(data, dict) else None, str(e)))
             continue
         out.append(JournalLine(i + 1, data, None))
     return out
-
-
-def _identity(data: dict, where: str) -> None:
-    for k in IDENTITY_KEYS:
-        if data.get(k) is None:
-            raise InputError(f"{where}: {k} is null")
-    if data["attempt"] < 0:
-        raise InputError(f"{where}: attempt = {data['attempt']} is negative")
 
 
 def read_journal(directory: Path) -> list[EpisodeRecord]:

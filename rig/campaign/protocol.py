@@ -17,9 +17,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from rig.episode.record import episode_id  # noqa: F401  (the episode's name: one definition, with the record)
+from rig.episode.record import (
+    EpisodeRecord,
+    episode_id,  # noqa: F401  (the episode's name: one definition, with the record)
+)
 
 
 def placement_schedule(attempts: int, upright: int) -> list[str]:
@@ -46,9 +51,20 @@ def episode_seed(campaign_seed: int, object_id: int, attempt: int, retry: int = 
 
 
 def success_ratio(history: list[dict]) -> float:
-    """Successes / valid attempts among earlier records of one object (0.0 when none are valid)."""
-    valid = [r for r in history if r.get("invalid") is None]
+    """Successes / valid attempts among earlier records of one object, as journal lines (0.0 when none are
+    valid)."""
+    return _ratio([(r.get("invalid") is None, bool(r.get("success"))) for r in history])
+
+
+def success_ratio_of(history: Sequence[EpisodeRecord]) -> float:
+    """:func:`success_ratio` of typed records (:func:`rig.campaign.journal.read_journal`)."""
+    return _ratio([(r.invalid is None, bool(r.success)) for r in history])
+
+
+def _ratio(outcomes: list[tuple[bool, bool]]) -> float:
+    """Successes / valid attempts of (valid, success) pairs (0.0 when none are valid)."""
+    valid = [success for ok, success in outcomes if ok]
     if not valid:
         return 0.0
-    return sum(1 for r in valid if r.get("success")) / len(valid)
+    return sum(1 for success in valid if success) / len(valid)
 

@@ -31,9 +31,10 @@ def write_report(directory: Path) -> list[Path]:
     camp, gaps = readable_campaign(directory, "report")
     cfg = camp.config
     objects = camp.objects
-    records = [r for r in camp.records() if r["object"] in objects]
-    if not records:
+    kept = [r for r in camp.records() if r.object in objects]
+    if not kept:
         raise InputError(f"{directory}: the journal holds no episodes")
+    records = [r.to_json() for r in kept]        # the lines' values, as the summary and the aggregates read them
     s = summarize(records, objects)
     lines = [f"# Campaign report: {directory.resolve().name}", "",
              f"Seed {camp.seed}, {len(objects)} objects x {cfg.protocol.attempts} attempts "
@@ -62,12 +63,12 @@ def write_report(directory: Path) -> list[Path]:
             reasons[key] = reasons.get(key, 0) + 1
         return ", ".join(f"{k} ({v})" for k, v in sorted(reasons.items()))
 
-    invalid = [r for r in records if r.get("invalid") is not None]
+    invalid = [r for r in kept if r.invalid is not None]
     if invalid:
         lines += ["Attempts left invalid (no labelled try) by reason: "
-                  + by_reason([r["invalid"] for r in invalid]) + " (" + ", ".join(r["episode_id"] for r in invalid)
+                  + by_reason([str(r.invalid) for r in invalid]) + " (" + ", ".join(str(r.episode_id) for r in invalid)
                   + ")", ""]
-    tries = [t["invalid"] for r in records for t in (r.get("retries") or [])]
+    tries = [t["invalid"] for r in kept for t in (r.retries or [])]
     if tries:
         lines += [f"Invalid tries retried with a fresh seed ({len(tries)}; each attempt's `retries` in the journal "
                   f"names them) by reason: " + by_reason(tries), ""]

@@ -29,6 +29,7 @@ from rig.campaign.lock import LOCK, CampaignLock, refuse_if_written
 from rig.campaign.spec import CampaignSpec
 from rig.campaign.stream import ObjectJob
 from rig.config import Config
+from rig.episode.record import EpisodeRecord
 from rig.episode.scan_poses import scan_poses_for
 from rig.errors import InputError
 from rig.errors import say as warn
@@ -104,28 +105,29 @@ def verified_records(spec: CampaignSpec) -> list[dict]:
     out = spec.out
     cfg = spec.config
     schedule = protocol.placement_schedule(cfg.protocol.attempts, cfg.protocol.upright)
-    by_obj: dict[str, list[dict]] = {n: [] for n in spec.objects}
+    by_obj: dict[str, list[tuple[EpisodeRecord, dict]]] = {n: [] for n in spec.objects}
     notes: list[str] = []
     for ln in read_journal_lines(out):
         if ln.problem is not None:
             notes.append(f"{ln.problem}: dropped")
             continue
-        r = ln.record
-        if r["object"] not in by_obj:
-            notes.append(f"{out / JOURNAL}: line {ln.lineno}: object {r['object']!r} is not in this campaign: dropped")
+        r = EpisodeRecord.from_json(ln.record)
+        if r.object not in by_obj:
+            notes.append(f"{out / JOURNAL}: line {ln.lineno}: object {r.object!r} is not in this campaign: dropped")
             continue
-        by_obj[r["object"]].append(r)
+        by_obj[r.object].append((r, ln.record))
     kept: list[dict] = []
     for name, oid in zip(spec.objects, spec.object_ids):
-        stream: list[dict] = []
-        for r in by_obj[name]:
-            a = r["attempt"]
+        stream: list[EpisodeRecord] = []
+        lines: list[dict] = []             # the journal's lines of the records kept, as they are
+        for r, line in by_obj[name]:
+            a = r.attempt
             if isinstance(a, int) and 0 <= a < len(stream):
-                if comparable(r) != comparable(stream[a]):
-                    notes.append(f"{r['episode_id']}: a second, different journal line: dropped (the first is kept)")
+                if comparable(r.to_json()) != comparable(stream[a].to_json()):
+                    notes.append(f"{r.episode_id}: a second, different journal line: dropped (the first is kept)")
                 continue
             if len(stream) >= cfg.protocol.attempts:
-                notes.append(f"{r['episode_id']}: beyond the campaign's {cfg.protocol.attempts} attempts: dropped")
+                notes.append(f"{r.episode_id}: beyond the campaign's {cfg.protocol.attempts} attempts: dropped")
                 continue
             probs = [v for v in record_problems(r, len(stream), stream, name, oid, cfg, spec.seed, schedule)
                      if EXHAUSTED not in v]
@@ -135,12 +137,13 @@ def verified_records(spec: CampaignSpec) -> list[dict]:
                     raise InputError(f"--resume: {path} is not a regular file: move it away to redo that episode")
                 fp = file_problem(path, r, decode=False)
                 if fp:
-                    probs = [f"{r['episode_id']}: {fp}"]
+                    probs = [f"{r.episode_id}: {fp}"]
             if probs:
                 notes.append(f"{probs[0]}: {name} runs again from attempt {len(stream)}")
                 break
             stream.append(r)
-        kept += stream
+            lines.append(line)
+        kept += lines
     for text in notes[:20]:
         warn(f"resume: {text}")
     if len(notes) > 20:

@@ -50,21 +50,22 @@ def _f(kind: str, contract: bool = True, omit_none: bool = False, doc: str = "",
 
 @dataclass
 class EpisodeRecord:
-    """One attempt's record. Every field may be None until the phase that sets it has run (the identity fields
-    are set from the start)."""
+    """One attempt's record. Every field may be None until the phase that sets it has run, except the identity
+    fields (``identity=True``), which are set from the start and typed without None (a journal line without one
+    is refused)."""
 
-    episode_id: str | None = _f("string", identity=True, doc="<object>/<attempt:03d>")
-    object: str | None = _f("string", identity=True, doc="object name (lower case, the dataset's names)")
-    object_id: int | None = _f("integer", identity=True, doc="the dataset's object id (1..20; imported objects above)")
-    attempt: int | None = _f("integer", identity=True, doc="0-based attempt within the object")
-    placement: str | None = _f("string", identity=True, doc="upright | drop")
-    scan_index: int | None = _f("integer", identity=True, doc="scan pose 0..3 (attempt mod 4 in a campaign)")
-    seed: int | None = _f("integer", identity=True, doc="the episode seed every random draw is spawned from")
+    episode_id: str = _f("string", identity=True, doc="<object>/<attempt:03d>")
+    object: str = _f("string", identity=True, doc="object name (lower case, the dataset's names)")
+    object_id: int = _f("integer", identity=True, doc="the dataset's object id (1..20; imported objects above)")
+    attempt: int = _f("integer", identity=True, doc="0-based attempt within the object")
+    placement: str = _f("string", identity=True, doc="upright | drop")
+    scan_index: int = _f("integer", identity=True, doc="scan pose 0..3 (attempt mod 4 in a campaign)")
+    seed: int = _f("integer", identity=True, doc="the episode seed every random draw is spawned from")
     retry: int | None = _f("integer", contract=False, omit_none=True,
                     doc="a campaign's tries of this attempt before this one, all invalid (0 = the first try)")
     n_candidates: int | None = _f("integer", doc="candidates generated (500 unless the cloud allows fewer)")
     pool: str | None = _f("string", doc="top | bottom (the 80% rule) | given")
-    success_ratio_before: float | None = _f("number", identity=True,
+    success_ratio_before: float = _f("number", identity=True,
                                            doc="successes / valid attempts of the object so far")
     candidate_rank: int | None = _f("integer", doc="0-based rank of the executed candidate, best first")
     candidate_score: float | None = _f("number", doc="its estimated probability of success")
@@ -103,11 +104,13 @@ class EpisodeRecord:
                                 doc="the behaviour version of the rig that made the episode (rig.behaviour)")
 
     def to_json(self, wall_time: bool = True) -> dict[str, Any]:
-        """The record as JSON values, keys in field order; ``wall_time=False`` for the episode file."""
+        """The record as JSON values, keys in field order; ``wall_time=False`` for the episode file. A record read
+        by :meth:`from_json` gives the values it was read from (a key the line lacked stays out while unset)."""
+        absent = self.__dict__.get("_absent", ())
         out: dict[str, Any] = {}
         for f in fields(self):
             v = getattr(self, f.name)
-            if v is None and f.metadata["omit_none"]:
+            if v is None and (f.metadata["omit_none"] or f.name in absent):
                 continue
             if f.name == "wall_time_s" and not wall_time:
                 continue
@@ -119,7 +122,8 @@ class EpisodeRecord:
         """A record from its JSON form, every field type-checked; InputError naming the first bad field.
 
         The contract's keys must all be present; other keys may be missing (older files) and unknown keys
-        are refused (a record from something else)."""
+        are refused (a record from something else); the identity fields must have a value, the attempt one of
+        at least 0."""
         if not isinstance(data, dict):
             raise InputError(f"{where}: expected a JSON object, got {type(data).__name__}")
         known = {f.name: f for f in fields(cls)}
@@ -134,7 +138,14 @@ class EpisodeRecord:
         for name, value in data.items():
             if value is not None and not _is_kind(value, known[name].metadata["kind"]):
                 raise InputError(f"{where}: {name} = {value!r} is not a {known[name].metadata['kind']}")
-        return cls(**data)
+        for k in IDENTITY_KEYS:
+            if data.get(k) is None:
+                raise InputError(f"{where}: {k} is null")
+        if data["attempt"] < 0:
+            raise InputError(f"{where}: attempt = {data['attempt']} is negative")
+        record = cls(**data)
+        record.__dict__["_absent"] = frozenset(known) - set(data)   # (no field: what to_json leaves out while unset)
+        return record
 
     def replace(self, **changes: Any) -> EpisodeRecord:
         return dataclasses.replace(self, **changes)
