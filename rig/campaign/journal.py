@@ -23,7 +23,7 @@ from typing import Any
 
 from rig.atomic import atomic_write
 from rig.config import Config, config_from_dict, read_toml_text
-from rig.episode.record import IDENTITY_KEYS, EpisodeRecord
+from rig.episode.record import EpisodeRecord
 from rig.errors import InputError
 
 JOURNAL = "episodes.jsonl"
@@ -132,7 +132,6 @@ def read_journal_lines(directory: Path) -> list[JournalLine]:
             continue
         try:
             EpisodeRecord.from_json(data, where=where)
-            _identity(data, where)
         except InputError as e:
             out.append(JournalLine(i + 1, data if isinstance(data, dict) else None, str(e)))
             continue
@@ -140,22 +139,15 @@ def read_journal_lines(directory: Path) -> list[JournalLine]:
     return out
 
 
-def _identity(data: dict, where: str) -> None:
-    for k in IDENTITY_KEYS:
-        if data.get(k) is None:
-            raise InputError(f"{where}: {k} is null")
-    if data["attempt"] < 0:
-        raise InputError(f"{where}: attempt = {data['attempt']} is negative")
-
-
-def read_journal(directory: Path) -> list[dict]:
-    """The records of the journal, every line type-checked; a last line cut short by a kill is dropped, any
-    other bad line is an InputError naming the file and the line."""
+def read_journal(directory: Path) -> list[EpisodeRecord]:
+    """The records of the journal (typed: read by attribute, ``r.invalid``; ``r.to_json()`` is the line's
+    values), every line type-checked; a last line cut short by a kill is dropped, any other bad line is an
+    InputError naming the file and the line."""
     out = []
     for line in read_journal_lines(directory):
         if line.problem is not None:
             raise InputError(line.problem)
-        out.append(line.record)
+        out.append(EpisodeRecord.from_json(line.record))
     return out
 
 

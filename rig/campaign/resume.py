@@ -39,6 +39,7 @@ from rig.campaign.lock import LOCK, CampaignLock, refuse_if_written
 from rig.campaign.spec import CampaignSpec
 from rig.campaign.stream import ObjectJob
 from rig.config import Config, read_toml_text
+from rig.episode.record import EpisodeRecord
 from rig.episode.scan_poses import scan_poses_for
 from rig.errors import InputError
 from rig.errors import say as warn
@@ -133,24 +134,24 @@ def remove_stale_temporaries(out: Path) -> list[Path]:
     return gone
 
 
-def _journal_by_object(spec: CampaignSpec, notes: list[str]) -> dict[str, list[dict]]:
-    """The journal's well-formed records of each of the campaign's objects, in journal order; every other line
-    is noted as dropped."""
-    by_obj: dict[str, list[dict]] = {n: [] for n in spec.objects}
+def _journal_by_object(spec: CampaignSpec, notes: list[str]) -> dict[str, list[tuple[EpisodeRecord, dict]]]:
+    """The journal's well-formed records of each of the campaign's objects, in journal order, each with its line
+    as written; every other line is noted as dropped."""
+    by_obj: dict[str, list[tuple[EpisodeRecord, dict]]] = {n: [] for n in spec.objects}
     for ln in read_journal_lines(spec.out):
         if ln.problem is not None:
             notes.append(f"{ln.problem}: dropped")
             continue
-        r = ln.record
-        if r["object"] not in by_obj:
-            notes.append(f"{spec.out / JOURNAL}: line {ln.lineno}: object {r['object']!r} is not in this campaign: "
+        r = EpisodeRecord.from_json(ln.record)
+        if r.object not in by_obj:
+            notes.append(f"{spec.out / JOURNAL}: line {ln.lineno}: object {r.object!r} is not in this campaign: "
                          f"dropped")
             continue
-        by_obj[r["object"]].append(r)
+        by_obj[r.object].append((r, ln.record))
     return by_obj
 
 
-def _first_problem(spec: CampaignSpec, r: dict, stream: list[dict], name: str, oid: int,
+def _first_problem(spec: CampaignSpec, r: EpisodeRecord, stream: list[EpisodeRecord], name: str, oid: int,
                    schedule: list[str]) -> str | None:
     """The first reason not to keep ``r`` as the next record of ``name``'s stream: a protocol rule it breaks
     (an attempt left invalid after the last retry is kept), or its episode file not whole or not holding it."""
@@ -158,34 +159,36 @@ def _first_problem(spec: CampaignSpec, r: dict, stream: list[dict], name: str, o
              if EXHAUSTED not in v]
     if probs:
         return probs[0]
-    path = mcap_path(spec.out, name, r["attempt"])
+    path = mcap_path(spec.out, name, r.attempt)
     if (path.exists() or path.is_symlink()) and not path.is_file():
         raise InputError(f"--resume: {path} is not a regular file: move it away to redo that episode")
     fp = file_problem(path, r, decode=False)
-    return f"{r['episode_id']}: {fp}" if fp else None
+    return f"{r.episode_id}: {fp}" if fp else None
 
 
-def _verified_stream(spec: CampaignSpec, name: str, oid: int, records: list[dict], schedule: list[str],
-                     notes: list[str]) -> list[dict]:
-    """``name``'s records that resume keeps: in order, up to the first that fails (a repeated attempt or one
-    beyond the campaign's attempts is dropped and the next looked at)."""
+def _verified_stream(spec: CampaignSpec, name: str, oid: int, records: list[tuple[EpisodeRecord, dict]],
+                     schedule: list[str], notes: list[str]) -> list[dict]:
+    """The journal lines of ``name``'s records that resume keeps, as written: in order, up to the first that
+    fails (a repeated attempt or one beyond the campaign's attempts is dropped and the next looked at)."""
     attempts = spec.config.protocol.attempts
-    stream: list[dict] = []
-    for r in records:
-        a = r["attempt"]
+    stream: list[EpisodeRecord] = []
+    lines: list[dict] = []
+    for r, line in records:
+        a = r.attempt
         if isinstance(a, int) and 0 <= a < len(stream):
-            if comparable(r) != comparable(stream[a]):
-                notes.append(f"{r['episode_id']}: a second, different journal line: dropped (the first is kept)")
+            if comparable(r.to_json()) != comparable(stream[a].to_json()):
+                notes.append(f"{r.episode_id}: a second, different journal line: dropped (the first is kept)")
             continue
         if len(stream) >= attempts:
-            notes.append(f"{r['episode_id']}: beyond the campaign's {attempts} attempts: dropped")
+            notes.append(f"{r.episode_id}: beyond the campaign's {attempts} attempts: dropped")
             continue
         problem = _first_problem(spec, r, stream, name, oid, schedule)
         if problem:
             notes.append(f"{problem}: {name} runs again from attempt {len(stream)}")
             break
         stream.append(r)
-    return stream
+        lines.append(line)
+    return lines
 
 
 def _say_notes(notes: list[str], limit: int = 20) -> None:
@@ -197,7 +200,8 @@ def _say_notes(notes: list[str], limit: int = 20) -> None:
 
 def verified_records(spec: CampaignSpec) -> list[dict]:
     """The journal's records that resume keeps: per object, in order, while they obey the rules and their episode
-    file is whole and holds them (see the module docstring). Every record dropped is reported on stderr."""
+    file is whole and holds them (see the module docstring), as the journal's lines. Every record dropped is
+    reported on stderr."""
     cfg = spec.config
     schedule = protocol.placement_schedule(cfg.protocol.attempts, cfg.protocol.upright)
     notes: list[str] = []

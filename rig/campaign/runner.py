@@ -183,8 +183,8 @@ def every_try_invalid(specs: list[CampaignSpec], summaries: list[dict[str, Any]]
     reasons: Counter[str] = Counter()
     for spec in specs:
         for r in read_journal(spec.out):
-            reasons.update(str(t["invalid"]) for t in r.get("retries") or [])
-            reasons[str(r["invalid"])] += 1
+            reasons.update(str(t["invalid"]) for t in r.retries or [])
+            reasons[str(r.invalid)] += 1
     tries = sum(reasons.values())
     reason, n = reasons.most_common(1)[0]
     where = specs[0].out if len(specs) == 1 else specs[0].out.parent
