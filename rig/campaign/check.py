@@ -38,6 +38,7 @@ from rig.config import Config
 from rig.errors import InputError
 from rig.grasping.selection import choose_pool
 from rig.io.episode_record import decode_metadata_value, jsonable
+from rig.io.mcap_bounds import open_episode_file
 from rig.io.mcap_reader import read_episode
 from rig.io.topics import METADATA_NAME
 
@@ -58,12 +59,15 @@ def mcap_problem(path: Path, episode_id: str) -> str | None:
     if not path.exists():
         return "no MCAP file"
     try:
-        with open(path, "rb") as f:
+        with open_episode_file(path) as f:           # a regular file of plausible size
             reader = make_reader(f)
             summary = reader.get_summary()
             if summary is None:
                 return "MCAP has no summary (not whole)"
             meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    except InputError as e:
+        text = str(e)
+        return text[len(str(path)) + 2:] if text.startswith(f"{path}: ") else text
     except Exception as e:  # any decoding failure means the file is not whole
         return f"MCAP unreadable ({type(e).__name__}: {e})"
     if METADATA_NAME not in meta:

@@ -6,7 +6,10 @@ so nothing from the writer is needed to decode). Checked on every read:
 - the magic at both ends (a missing head = "not an MCAP file", a missing tail = "truncated"), the attachment
   CRCs and the summary-section CRC of the footer (:mod:`rig.io.mcap_crc`: the Python ``mcap`` reader skips
   them),
-- every chunk's CRC and the data section's CRC (``mcap.stream_reader.StreamReader``).
+- the data section's CRC (``mcap.stream_reader.StreamReader``), and every chunk's CRC and size:
+  :mod:`rig.io.mcap_bounds` opens the file (a regular file of plausible size only) and decompresses each chunk
+  with a bound that follows from what the rig writes, so that no file can make a reader hang or grow without
+  end (the ``mcap`` reader decompresses a chunk to whatever size it declares).
 
 Any of these failing raises :class:`rig.errors.InputError` (exit 2 of ``collect.py replay``).
 """
@@ -21,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
@@ -29,6 +32,7 @@ from rig.config import CloudConfig
 from rig.errors import InputError
 from rig.frames import T_from_pos_quat_xyzw, T_from_pose_dict
 from rig.io.episode_record import decode_metadata_value
+from rig.io.mcap_bounds import MAX_FILE_BYTES, chunk_records, read_episode_bytes
 from rig.io.mcap_crc import check_whole_file
 from rig.io.topics import (
     COMPRESSED_IMAGE_SCHEMA_NAME,
@@ -78,6 +82,133 @@ def _json_decoder(data: bytes) -> Any:
     return json.loads(data.decode("utf-8"))
 
 
+@dataclass
+class _FileRecords:
+    """The records of an episode file, chunks expanded, in the file's order."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[Message] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: dict[str, bytes] = field(default_factory=dict)
+    library: str = ""
+    uncompressed_bytes: int = 0
+
+    def add(self, rec) -> None:
+        if isinstance(rec, Schema):
+            self.schemas[rec.id] = rec
+        elif isinstance(rec, Channel):
+            self.channels[rec.id] = rec
+        elif isinstance(rec, Message):
+            self.messages.append(rec)
+        elif isinstance(rec, Metadata):
+            self.metadata[rec.name] = dict(rec.metadata)
+        elif isinstance(rec, Attachment):
+            self.attachments[rec.name] = bytes(rec.data)
+        elif isinstance(rec, Header):
+            self.library = rec.library
+
+    def add_chunk(self, chunk: Chunk) -> None:
+        """The chunk's records, its uncompressed size counted against the file's bound before decompressing."""
+        self.uncompressed_bytes += chunk.uncompressed_size
+        if self.uncompressed_bytes > MAX_FILE_BYTES:
+            raise ValueError(f"its chunks declare more than {MAX_FILE_BYTES} uncompressed bytes, more than any "
+                             f"episode file the rig writes")
+        for rec in chunk_records(chunk):
+            self.add(rec)
+
+
+def _read_records(p: Path) -> _FileRecords:
+    """Every record of the episode file ``p``, read through the bounded opener (:mod:`rig.io.mcap_bounds`) and
+    checked: both magics and every CRC (:mod:`rig.io.mcap_crc`, the chunks' and the data section's)."""
+    data = read_episode_bytes(p)
+    check_whole_file(data, str(p))
+    out = _FileRecords()
+    try:
+        for rec in StreamReader(io.BytesIO(data), validate_crcs=True, emit_chunks=True,
+                                record_size_limit=MAX_FILE_BYTES).records:
+            if isinstance(rec, Chunk):
+                out.add_chunk(rec)
+            else:
+                out.add(rec)
+    except EOFError:
+        raise InputError(f"{p}: truncated MCAP file") from None
+    except Exception as e:      # CRC errors, zstd errors, malformed records, chunks beyond the bounds
+        kind = "CRC mismatch" if "crc" in str(e).lower() else type(e).__name__
+        raise InputError(f"{p}: corrupt MCAP file ({kind}: {e})") from None
+    return out
+
+
+def _channel_decoder(p: Path, ch: Channel, schema: Schema | None, proto: ProtobufDecoderFactory):
+    """The decoder of channel ``ch``'s messages (JSON or protobuf from the file's schema)."""
+    if ch.message_encoding == "json":
+        return _json_decoder
+    try:
+        decoder = proto.decoder_for(ch.message_encoding, schema)
+    except Exception as e:
+        raise InputError(f"{p}: topic {ch.topic}: schema {_schema_name(schema)!r} does not load ({e})") from None
+    if decoder is None:
+        raise InputError(f"{p}: topic {ch.topic}: no decoder for encoding {ch.message_encoding!r}")
+    return decoder
+
+
+def _schema_name(schema: Schema | None) -> str:
+    return schema.name if schema is not None else ""
+
+
+def _decode(p: Path, decoder, m: Message, topic: str, schema_name: str) -> Any:
+    try:
+        return decoder(bytes(m.data))
+    except Exception as e:
+        raise InputError(f"{p}: topic {topic}: message does not decode with schema {schema_name!r} ({e})") from None
+
+
+def _episode_messages(p: Path, recs: _FileRecords, decode: bool) -> tuple[list[EpisodeMessage], Any]:
+    """The file's messages in log-time order (messages of one time in the file's order), decoded with
+    ``decode`` (``/episode/result`` always), and the last ``/episode/result`` message decoded."""
+    proto = ProtobufDecoderFactory()
+    decoders: dict[int, Any] = {}
+    messages: list[EpisodeMessage] = []
+    result: Any = None
+    for m in sorted(recs.messages, key=lambda m: m.log_time):      # stable: same-time messages keep file order
+        ch = recs.channels.get(m.channel_id)
+        if ch is None:
+            raise InputError(f"{p}: corrupt MCAP file (message on unknown channel {m.channel_id})")
+        schema = recs.schemas.get(ch.schema_id)
+        if ch.id not in decoders:
+            decoders[ch.id] = _channel_decoder(p, ch, schema, proto)
+        decoded = None
+        if decode or ch.topic == TOPIC_RESULT:
+            decoded = _decode(p, decoders[ch.id], m, ch.topic, _schema_name(schema))
+        messages.append(EpisodeMessage(topic=ch.topic, schema_name=_schema_name(schema),
+                                       message_encoding=ch.message_encoding, log_time_ns=m.log_time,
+                                       publish_time_ns=m.publish_time, sequence=m.sequence,
+                                       data=bytes(m.data), message=decoded if decode else None,
+                                       decoder=decoders[ch.id]))
+        if ch.topic == TOPIC_RESULT:
+            result = decoded
+    return messages, result
+
+
+def _episode_record(p: Path, has_result: bool, result: Any, episode_meta: dict | None) -> dict:
+    """The episode record: the last ``/episode/result`` message, else decoded from the ``episode`` metadata."""
+    if has_result and isinstance(result, dict):
+        return result
+    if episode_meta:
+        return {k: decode_metadata_value(v) for k, v in episode_meta.items()}
+    raise InputError(f"{p}: no episode record (neither {TOPIC_RESULT} nor metadata {METADATA_NAME!r})")
+
+
+def _config_text(p: Path, attachments: dict[str, bytes]) -> str | None:
+    config = attachments.get(CONFIG_ATTACHMENT)
+    if config is None:
+        return None
+    try:
+        return config.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{p}: the {CONFIG_ATTACHMENT} attachment is not UTF-8 text (byte {e.start})") from None
+
+
 def read_episode(path, decode: bool = True) -> dict:
     """Read and check one episode file.
 
@@ -92,103 +223,28 @@ def read_episode(path, decode: bool = True) -> dict:
         file's order (decoded unless ``decode=False``),
         ``library``: the writer's library string from the header.
 
-    Raises InputError when the file cannot be read, is not an MCAP file, is truncated, fails a CRC,
-    holds a message that does not decode with its schema, or has no episode record.
+    Raises InputError when the file is no regular file, is larger than any episode file, cannot be read, is
+    not an MCAP file, is truncated, fails a CRC, holds a chunk beyond the rig's bounds
+    (:mod:`rig.io.mcap_bounds`), holds a message that does not decode with its schema, or has no episode record.
     """
     p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as e:
-        raise InputError(f"{p}: cannot read ({e.strerror})") from None
-    check_whole_file(data, str(p))
-
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    raw: list[Message] = []
-    metadata: dict[str, dict[str, str]] = {}
-    attachments: dict[str, bytes] = {}
-    library = ""
-    try:
-        for rec in StreamReader(io.BytesIO(data), validate_crcs=True).records:
-            if isinstance(rec, Schema):
-                schemas[rec.id] = rec
-            elif isinstance(rec, Channel):
-                channels[rec.id] = rec
-            elif isinstance(rec, Message):
-                raw.append(rec)
-            elif isinstance(rec, Metadata):
-                metadata[rec.name] = dict(rec.metadata)
-            elif isinstance(rec, Attachment):
-                attachments[rec.name] = bytes(rec.data)
-            elif type(rec).__name__ == "Header":
-                library = rec.library
-    except EOFError:
-        raise InputError(f"{p}: truncated MCAP file") from None
-    except Exception as e:      # CRC errors, zstd errors, malformed records
-        kind = "CRC mismatch" if "crc" in str(e).lower() else type(e).__name__
-        raise InputError(f"{p}: corrupt MCAP file ({kind}: {e})") from None
-
-    proto = ProtobufDecoderFactory()
-    decoders: dict[int, Any] = {}
-    messages: list[EpisodeMessage] = []
+    recs = _read_records(p)
+    messages, result = _episode_messages(p, recs, decode)
     topics: dict[str, int] = {}
     topic_schemas: dict[str, str] = {}
-    result: Any = None
-    for m in sorted(raw, key=lambda m: m.log_time):      # stable: messages of one time keep the file's order
-        ch = channels.get(m.channel_id)
-        if ch is None:
-            raise InputError(f"{p}: corrupt MCAP file (message on unknown channel {m.channel_id})")
-        schema = schemas.get(ch.schema_id)
-        schema_name = schema.name if schema is not None else ""
-        topics[ch.topic] = topics.get(ch.topic, 0) + 1
-        topic_schemas[ch.topic] = schema_name
-        decoded = None
-        if ch.id not in decoders:
-            if ch.message_encoding == "json":
-                decoders[ch.id] = _json_decoder
-            else:
-                try:
-                    decoders[ch.id] = proto.decoder_for(ch.message_encoding, schema)
-                except Exception as e:
-                    raise InputError(f"{p}: topic {ch.topic}: schema {schema_name!r} does not load ({e})") from None
-            if decoders[ch.id] is None:
-                raise InputError(f"{p}: topic {ch.topic}: no decoder for encoding {ch.message_encoding!r}")
-        if decode or ch.topic == TOPIC_RESULT:
-            try:
-                decoded = decoders[ch.id](bytes(m.data))
-            except Exception as e:
-                raise InputError(f"{p}: topic {ch.topic}: message does not decode with schema "
-                                 f"{schema_name!r} ({e})") from None
-        messages.append(EpisodeMessage(topic=ch.topic, schema_name=schema_name,
-                                       message_encoding=ch.message_encoding, log_time_ns=m.log_time,
-                                       publish_time_ns=m.publish_time, sequence=m.sequence,
-                                       data=bytes(m.data), message=decoded if decode else None,
-                                       decoder=decoders[ch.id]))
-        if ch.topic == TOPIC_RESULT:
-            result = decoded
-
-    episode_meta = metadata.get(METADATA_NAME)
-    if TOPIC_RESULT in topics and isinstance(result, dict):
-        record = result
-    elif episode_meta:
-        record = {k: decode_metadata_value(v) for k, v in episode_meta.items()}
-    else:
-        raise InputError(f"{p}: no episode record (neither {TOPIC_RESULT} nor metadata {METADATA_NAME!r})")
-    config = attachments.get(CONFIG_ATTACHMENT)
-    if config is not None:
-        try:
-            config = config.decode("utf-8")
-        except UnicodeDecodeError as e:
-            raise InputError(f"{p}: the {CONFIG_ATTACHMENT} attachment is not UTF-8 text (byte {e.start})") from None
+    for m in messages:
+        topics[m.topic] = topics.get(m.topic, 0) + 1
+        topic_schemas[m.topic] = m.schema_name
+    episode_meta = recs.metadata.get(METADATA_NAME)
     return {
-        "record": record,
+        "record": _episode_record(p, TOPIC_RESULT in topics, result, episode_meta),
         "metadata": episode_meta or {},
-        "config_toml": config,
-        "attachments": attachments,
+        "config_toml": _config_text(p, recs.attachments),
+        "attachments": recs.attachments,
         "topics": topics,
         "schemas": topic_schemas,
         "messages": messages,
-        "library": library,
+        "library": recs.library,
     }
 
 
