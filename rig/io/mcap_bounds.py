@@ -70,6 +70,10 @@ _LARGEST_CONTENT = (MAX_MESSAGE_BYTES + SCENE_BYTES + (3 + 2 + 2) * MAX_IMAGE_PI
 MAX_FILE_BYTES = 1 << (_LARGEST_CONTENT - 1).bit_length()
 
 
+class ChunkError(ValueError):
+    """A chunk beyond the bounds, or one that does not decompress to what it declares."""
+
+
 def _kind(mode: int) -> str:
     for test, name in ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO"), (stat.S_ISSOCK, "a socket"),
                        (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device")):
@@ -133,25 +137,25 @@ def _zstd_bounded(data: bytes, limit: int) -> bytes:
 
 
 def chunk_payload(chunk: Chunk) -> bytes:
-    """The uncompressed records of ``chunk``: refused (ValueError) when its declared size exceeds
+    """The uncompressed records of ``chunk``: refused (:class:`ChunkError`) when its declared size exceeds
     :data:`MAX_CHUNK_BYTES`, when it decompresses to more or other than it declares, or when its CRC fails.
     Never decompresses more than the declared size plus one byte."""
     declared = chunk.uncompressed_size
     if declared > MAX_CHUNK_BYTES:
-        raise ValueError(f"a chunk declares {declared} uncompressed bytes, more than the rig's largest chunk "
+        raise ChunkError(f"a chunk declares {declared} uncompressed bytes, more than the rig's largest chunk "
                          f"({MAX_CHUNK_BYTES} bytes)")
     if chunk.compression == "zstd":
         data = _zstd_bounded(chunk.data, declared)
     elif chunk.compression == "":
         data = chunk.data
     else:
-        raise ValueError(f"chunk compression {chunk.compression!r}: the rig writes zstd")
+        raise ChunkError(f"chunk compression {chunk.compression!r}: the rig writes zstd")
     if len(data) > declared:
-        raise ValueError(f"a chunk decompresses to more than the {declared} bytes it declares")
+        raise ChunkError(f"a chunk decompresses to more than the {declared} bytes it declares")
     if len(data) < declared:
-        raise ValueError(f"a chunk decompresses to {len(data)} bytes, not the {declared} it declares")
+        raise ChunkError(f"a chunk decompresses to {len(data)} bytes, not the {declared} it declares")
     if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise ValueError("chunk CRC mismatch")
+        raise ChunkError("chunk CRC mismatch")
     return data
 
 
@@ -163,17 +167,17 @@ def chunk_records(chunk: Chunk) -> list[McapRecord]:
     try:
         _parse_into(records, stream, len(data))
     except EOFError:
-        raise ValueError("a record in a chunk runs past the chunk's end") from None
+        raise ChunkError("a record in a chunk runs past the chunk's end") from None
     return records
 
 
 def _parse_into(records: list, stream: ReadDataStream, size: int) -> None:
     while stream.count < size:
         if stream.count + 9 > size:
-            raise ValueError("a record header in a chunk runs past the chunk's end")
+            raise ChunkError("a record header in a chunk runs past the chunk's end")
         opcode, length = stream.read1(), stream.read8()
         if stream.count + length > size:
-            raise ValueError("a record in a chunk runs past the chunk's end")
+            raise ChunkError("a record in a chunk runs past the chunk's end")
         if opcode == Opcode.CHANNEL:
             records.append(Channel.read(stream))
         elif opcode == Opcode.MESSAGE:

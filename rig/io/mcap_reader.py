@@ -32,7 +32,7 @@ from rig.config import CloudConfig
 from rig.errors import InputError
 from rig.frames import T_from_pos_quat_xyzw, T_from_pose_dict
 from rig.io.episode_record import decode_metadata_value
-from rig.io.mcap_bounds import MAX_FILE_BYTES, chunk_records, read_episode_bytes
+from rig.io.mcap_bounds import MAX_FILE_BYTES, ChunkError, chunk_records, read_episode_bytes
 from rig.io.mcap_crc import check_whole_file
 from rig.io.topics import (
     COMPRESSED_IMAGE_SCHEMA_NAME,
@@ -109,12 +109,13 @@ class _FileRecords:
             self.library = rec.library
 
     def add_chunk(self, chunk: Chunk) -> None:
-        """The chunk's records, its uncompressed size counted against the file's bound before decompressing."""
+        """The chunk's records (:func:`rig.io.mcap_bounds.chunk_records`), its size counted against the file's."""
+        records = chunk_records(chunk)          # refuses a chunk beyond the largest one before decompressing it
         self.uncompressed_bytes += chunk.uncompressed_size
         if self.uncompressed_bytes > MAX_FILE_BYTES:
-            raise ValueError(f"its chunks declare more than {MAX_FILE_BYTES} uncompressed bytes, more than any "
+            raise ChunkError(f"its chunks hold more than {MAX_FILE_BYTES} uncompressed bytes, more than any "
                              f"episode file the rig writes")
-        for rec in chunk_records(chunk):
+        for rec in records:
             self.add(rec)
 
 
@@ -133,7 +134,9 @@ def _read_records(p: Path) -> _FileRecords:
                 out.add(rec)
     except EOFError:
         raise InputError(f"{p}: truncated MCAP file") from None
-    except Exception as e:      # CRC errors, zstd errors, malformed records, chunks beyond the bounds
+    except ChunkError as e:     # a chunk beyond the bounds, or not what it declares
+        raise InputError(f"{p}: corrupt MCAP file ({e})") from None
+    except Exception as e:      # CRC errors, zstd errors, malformed records
         kind = "CRC mismatch" if "crc" in str(e).lower() else type(e).__name__
         raise InputError(f"{p}: corrupt MCAP file ({kind}: {e})") from None
     return out
