@@ -424,7 +424,14 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     except BrokenPipeError:
         return 1
+    except MemoryError as e:     # an input asking for more memory than the machine has: one line, no traceback
+        say(f"error: out of memory: the command needs more memory than this machine gives it "
+            f"(a configuration or input too large for it){_hint(e)}")
+        return 2
     except OSError as e:
+        if e.errno == errno.ENAMETOOLONG:       # a name given on the command line (or made from one) too long
+            say(f"error: file name too long{f': {e.filename}' if e.filename else ''}")
+            return 2
         if e.errno not in _ENVIRONMENT_ERRNOS:
             traceback.print_exc()
         where = f": {e.filename}" if e.filename else ""

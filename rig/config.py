@@ -497,24 +497,30 @@ def read_toml_text(path: str | Path, what: str = "config") -> str:
                          f"TOML files are UTF-8") from None
 
 
+def parse_toml(text: str, source: str, invalid: str) -> dict[str, Any]:
+    """TOML text as a dict. InputError ``"{invalid}: {reason}"`` when it is not valid TOML, and one naming
+    ``source`` when it nests too deeply for the parser to follow (valid TOML, but a configuration nests its
+    tables two levels deep at most: Python's ``tomllib`` recurses once per level and stops at about 300)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{invalid}: {e}") from None
+    except RecursionError:
+        raise InputError(f"{source}: arrays or tables nested too deeply to read (a configuration nests two "
+                         f"levels deep)") from None
+
+
 def load_config(path: str | Path | None) -> Config:
     """Load a TOML configuration file (None = the defaults)."""
     if path is None:
         return Config().validate()
     p = Path(path)
-    text = read_toml_text(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"config {p} is not valid TOML: {e}") from None
+    data = parse_toml(read_toml_text(path), f"config {p}", f"config {p} is not valid TOML")
     return config_from_dict(data, source=str(p))
 
 
 def config_from_toml(text: str, source: str = "config", retired: str = "refuse") -> Config:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{source} is not valid TOML: {e}") from None
+    data = parse_toml(text, source, f"{source} is not valid TOML")
     return config_from_dict(data, source=source, retired=retired)
 
 

@@ -16,13 +16,12 @@ from __future__ import annotations
 import json
 import os
 import stat
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from rig.atomic import atomic_write
-from rig.config import Config, config_from_dict, read_toml_text
+from rig.config import Config, config_from_dict, parse_toml, read_toml_text
 from rig.episode.record import IDENTITY_KEYS, EpisodeRecord
 from rig.errors import InputError
 
@@ -43,10 +42,7 @@ def read_campaign_config(directory: Path) -> tuple[Config, dict[str, Any]]:
         raise InputError(f"{directory}: not a campaign directory (no {CONFIG})")
     _regular(p, "campaign config")
     text = read_toml_text(p, what="campaign config")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{p}: not valid TOML: {e}") from None
+    data = parse_toml(text, str(p), f"{p}: not valid TOML")
     camp = data.pop("campaign", None)
     if not isinstance(camp, dict):
         raise InputError(f"{p}: no [campaign] table")

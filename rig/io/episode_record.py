@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from rig.episode.record import CONTRACT_KEYS, EpisodeRecord
+from rig.errors import MAX_SEED, InputError
 from rig.io.topics import RESULT_SCHEMA_NAME
 
 #: Fields set in every record on ``/episode/result``, from the episode's start (never null): who and what.
@@ -120,3 +121,60 @@ def decode_metadata_value(text: str) -> Any:
         return json.loads(text)
     except (json.JSONDecodeError, TypeError):
         return text
+
+
+def _integer_in(rec: dict, key: str, lo: int, hi: int, where: str, optional: bool = False) -> int | None:
+    v = rec.get(key)
+    if v is None and optional:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise InputError(f"{where}: the episode record's {key} = {v!r}: expected an integer {lo}..{hi}")
+    return v
+
+
+def _number_in(rec: dict, key: str, lo: float, hi: float, where: str, optional: bool = False) -> float | None:
+    v = rec.get(key)
+    if v is None and optional:
+        return None
+    if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+            or not lo <= v <= hi):
+        raise InputError(f"{where}: the episode record's {key} = {v!r}: expected a number {lo:g}..{hi:g}")
+    return float(v)
+
+
+def replay_inputs(rec: Any, where: str) -> dict[str, Any]:
+    """What re-simulating an episode takes from its record, each value checked: ``object`` (a string),
+    ``attempt`` (an integer >= 0), ``placement`` (upright | drop), ``scan_index`` (0..3), ``seed`` and
+    ``calibration_seed`` (integers 0..2^63-1, the latter may be null), ``success_ratio_before`` (0..1), the grip
+    force setting (a number or null) and, for a given grasp, its ``grasp_pose``. InputError naming ``where`` and
+    the first bad field: a malformed record is refused rather than replayed as something else."""
+    if not isinstance(rec, dict):
+        raise InputError(f"{where}: the episode record is not a JSON object")
+    missing = [k for k in ("object", "attempt", "placement", "scan_index", "seed", "success_ratio_before")
+               if k not in rec]
+    if missing:
+        raise InputError(f"{where}: the episode record has no {missing[0]!r}")
+    if not isinstance(rec["object"], str) or not rec["object"]:
+        raise InputError(f"{where}: the episode record's object = {rec['object']!r}: expected an object name")
+    if rec["placement"] not in ("upright", "drop"):
+        raise InputError(f"{where}: the episode record's placement = {rec['placement']!r}: expected upright or drop")
+    out = {"object": rec["object"], "placement": rec["placement"],
+           "attempt": _integer_in(rec, "attempt", 0, MAX_SEED, where),
+           "scan_index": _integer_in(rec, "scan_index", 0, 3, where),
+           "seed": _integer_in(rec, "seed", 0, MAX_SEED, where),
+           "calibration_seed": _integer_in(rec, "calibration_seed", 0, MAX_SEED, where, optional=True) or 0,
+           "success_ratio_before": _number_in(rec, "success_ratio_before", 0.0, 1.0, where),
+           "force_n": _number_in(rec, "grip_force_setting_n", 0.0, math.inf, where, optional=True),
+           "grasp_pose": None}
+    if rec.get("pool") == "given":
+        pose = rec.get("grasp_pose")
+        if not (isinstance(pose, dict) and set(pose) == {"position", "orientation"}
+                and _finite_list(pose["position"], 3) and _finite_list(pose["orientation"], 4)):
+            raise InputError(f"{where}: a given-grasp episode whose grasp_pose = {pose!r} is not a pose")
+        out["grasp_pose"] = pose
+    return out
+
+
+def _finite_list(v: Any, n: int) -> bool:
+    return (isinstance(v, list) and len(v) == n
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in v))

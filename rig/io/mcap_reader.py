@@ -16,8 +16,10 @@ Any of these failing raises :class:`rig.errors.InputError` (exit 2 of ``collect.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
+import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -28,7 +30,7 @@ from mcap.records import Attachment, Channel, Chunk, Header, Message, Metadata, 
 from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
-from rig.config import CloudConfig
+from rig.config import CloudConfig, parse_toml
 from rig.errors import InputError
 from rig.frames import T_from_pos_quat_xyzw, T_from_pose_dict
 from rig.io.episode_record import decode_metadata_value
@@ -308,17 +310,10 @@ def crop_config(config_toml: str | None, where: str = "episode"):
     file's ``[cloud]`` ``crop_x_m``, ``crop_y_m`` and ``crop_z_m`` (the defaults for those it does not name).
     Only these keys are read, so the configuration of an older version reads too. InputError if one is not
     two finite numbers ``lo <= hi``."""
-    import dataclasses
-    import math
-    import tomllib
-
-
     if config_toml is None:
         return CloudConfig()
-    try:
-        section = tomllib.loads(config_toml).get("cloud", {})
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{where}: the {CONFIG_ATTACHMENT} attachment is not valid TOML: {e}") from None
+    section = parse_toml(config_toml, f"{where}: the {CONFIG_ATTACHMENT} attachment",
+                         f"{where}: the {CONFIG_ATTACHMENT} attachment is not valid TOML").get("cloud", {})
     crop = {}
     for key in ("crop_x_m", "crop_y_m", "crop_z_m"):
         if not isinstance(section, dict) or key not in section:

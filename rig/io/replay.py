@@ -15,6 +15,7 @@ from rig.config import config_from_toml
 from rig.episode.runner import EpisodeRunner
 from rig.errors import InputError
 from rig.frames import T_from_pose_dict, rotation_angle_deg
+from rig.io.episode_record import replay_inputs
 from rig.io.mcap_reader import read_episode
 
 POSITION_TOL_M = 1e-3
@@ -30,21 +31,15 @@ def replay_file(path) -> tuple[bool, list[str]]:
     if toml is None:
         raise InputError(f"{path}: no config.toml attachment")
     cfg = config_from_toml(toml, source=f"{path} config.toml", retired="ignore")
-    for key in ("object", "attempt", "placement", "scan_index", "seed", "success_ratio_before"):
-        if key not in rec:
-            raise InputError(f"{path}: the episode record has no {key!r}")
-    runner = EpisodeRunner(cfg, rec["object"], record_streams=False,
-                           calibration_seed=int(rec.get("calibration_seed") or 0))
+    given = replay_inputs(rec, str(path))
+    runner = EpisodeRunner(cfg, given["object"], record_streams=False, calibration_seed=given["calibration_seed"])
     kwargs = {}
-    if rec.get("pool") == "given":
-        if not rec.get("grasp_pose"):
-            raise InputError(f"{path}: a given-grasp episode without its grasp_pose")
-        kwargs["grasp_world_T"] = T_from_pose_dict(rec["grasp_pose"])
+    if given["grasp_pose"] is not None:
+        kwargs["grasp_world_T"] = T_from_pose_dict(given["grasp_pose"])
     try:
-        new = runner.run(attempt=int(rec["attempt"]), placement=rec["placement"],
-                         scan_index=int(rec["scan_index"]), seed=int(rec["seed"]),
-                         success_ratio_before=float(rec["success_ratio_before"]),
-                         force_n=rec.get("grip_force_setting_n"), **kwargs)
+        new = runner.run(attempt=given["attempt"], placement=given["placement"], scan_index=given["scan_index"],
+                         seed=given["seed"], success_ratio_before=given["success_ratio_before"],
+                         force_n=given["force_n"], **kwargs)
     finally:
         runner.close()
     diffs = []
@@ -52,7 +47,11 @@ def replay_file(path) -> tuple[bool, list[str]]:
         if rec.get(k) != new.get(k):
             diffs.append(f"{k}: recorded {rec.get(k)!r}, re-simulated {new.get(k)!r}")
     if rec.get("final_object_pose") and new.get("final_object_pose"):
-        A, B = T_from_pose_dict(rec["final_object_pose"]), T_from_pose_dict(new["final_object_pose"])
+        try:
+            A = T_from_pose_dict(rec["final_object_pose"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise InputError(f"{path}: the episode record's final_object_pose is not a pose ({e})") from None
+        B = T_from_pose_dict(new["final_object_pose"])
         dp = float(np.linalg.norm(A[:3, 3] - B[:3, 3]))
         da = rotation_angle_deg(A[:3, :3].T @ B[:3, :3])
         if dp > POSITION_TOL_M or da > ANGLE_TOL_DEG:
