@@ -373,40 +373,69 @@ def _preset_values(values: dict[str, Any]) -> dict[str, Any]:
     return values
 
 
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_bool(value: Any, key: str, default: Any) -> bool:
+    if not isinstance(value, bool):
+        raise InputError(f"{key} = {value!r}: expected true or false")
+    return value
+
+
+def _check_int(value: Any, key: str, default: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"{key} = {value!r}: expected an integer")
+    return value
+
+
+def _check_float(value: Any, key: str, default: Any) -> float:
+    if not _is_number(value):
+        raise InputError(f"{key} = {value!r}: expected a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{key} = {value!r}: not a finite number")
+    return value
+
+
+def _check_str(value: Any, key: str, default: Any) -> str:
+    if not isinstance(value, str):
+        raise InputError(f"{key} = {value!r}: expected a string")
+    return value
+
+
+def _check_tuple(value: Any, key: str, default: Any) -> tuple:
+    if not isinstance(value, (list, tuple)) or len(value) != len(default) or not all(map(_is_number, value)):
+        raise InputError(f"{key} = {value!r}: expected a list of {len(default)} numbers")
+    value = tuple(float(v) for v in value)
+    if not all(math.isfinite(v) for v in value):
+        raise InputError(f"{key} = {list(value)!r}: not a list of finite numbers")
+    return value
+
+
+#: The type check (and conversion) of a config value, by the field's type.
+_TYPE_CHECKS = {bool: _check_bool, int: _check_int, float: _check_float, str: _check_str, tuple: _check_tuple}
+
+
+def _check_range(value: Any, md: Any, key: str) -> None:
+    lo, hi = md.get("lo"), md.get("hi")
+    if lo is not None and value < lo:
+        raise InputError(f"{key} = {value}: below the minimum {lo}")
+    if hi is not None and value > hi:
+        raise InputError(f"{key} = {value}: above the maximum {hi}")
+
+
 def _check_value(value: Any, f: dataclasses.Field, key: str, default: Any) -> Any:
     """Type-check and range-check one value, converting ints to floats and lists to tuples."""
     want = f.metadata.get("kind") or type(default)
-    if want is bool:
-        if not isinstance(value, bool):
-            raise InputError(f"{key} = {value!r}: expected true or false")
-    elif want is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"{key} = {value!r}: expected an integer")
-    elif want is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"{key} = {value!r}: expected a number")
-        value = float(value)
-        if not math.isfinite(value):
-            raise InputError(f"{key} = {value!r}: not a finite number")
-    elif want is str:
-        if not isinstance(value, str):
-            raise InputError(f"{key} = {value!r}: expected a string")
-    elif want is tuple:
-        if (not isinstance(value, (list, tuple)) or len(value) != len(default)
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-            raise InputError(f"{key} = {value!r}: expected a list of {len(default)} numbers")
-        value = tuple(float(v) for v in value)
-        if not all(math.isfinite(v) for v in value):
-            raise InputError(f"{key} = {list(value)!r}: not a list of finite numbers")
+    check = _TYPE_CHECKS.get(want)
+    if check is not None:
+        value = check(value, key, default)
     md = f.metadata
     if md.get("choices") and value not in md["choices"]:
         raise InputError(f"{key} = {value!r}: expected one of {', '.join(map(str, md['choices']))}")
     if want in (int, float):
-        lo, hi = md.get("lo"), md.get("hi")
-        if lo is not None and value < lo:
-            raise InputError(f"{key} = {value}: below the minimum {lo}")
-        if hi is not None and value > hi:
-            raise InputError(f"{key} = {value}: above the maximum {hi}")
+        _check_range(value, md, key)
     return value
 
 
