@@ -100,12 +100,8 @@ def _live_options(a, ports: int = 1):
     return opts
 
 
-def build_parser() -> argparse.ArgumentParser:
-    # argparse exits 2 with ``collect.py: error: ...`` on bad arguments, the usage-error exit status of every command
-    p = argparse.ArgumentParser(prog="collect.py", description="The simulated Supermarket-6DoF collection rig "
-                "(UR5 + Robotiq 2F-85 + wrist D435 in MuJoCo).")
-    sub = p.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
-
+def _add_run(sub) -> None:
+    """The ``run`` command's arguments."""
     r = sub.add_parser("run", help="a collection campaign: the full protocol, objects in parallel")
     r.add_argument("--objects", default="all", help="all | NAME,... | ID,... (default all)")
     r.add_argument("--attempts", type=_pos_int, default=None, help="attempts per object (default 75)")
@@ -128,6 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_live_arguments(r, per_worker=True)
 
+
+def _add_trial(sub) -> None:
+    """The ``trial`` command's arguments."""
     t = sub.add_parser("trial", help="one episode; prints its record as one JSON line")
     t.add_argument("--object", required=True, help="object name or id")
     t.add_argument("--placement", choices=("upright", "drop"), default="upright")
@@ -140,14 +139,23 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--config", default=None, help="TOML configuration file")
     _add_live_arguments(t, per_worker=False)
 
+
+def _add_check(sub) -> None:
+    """The ``check`` command's arguments."""
     c = sub.add_parser("check", help="validate a campaign against the protocol and its episode files")
     c.add_argument("dir")
     c.add_argument("--quick", action="store_true",
                    help="read only each episode file's summary and metadata (not every CRC, record and message)")
 
+
+def _add_replay(sub) -> None:
+    """The ``replay`` command's arguments."""
     rp = sub.add_parser("replay", help="re-simulate a recorded episode and compare the labels")
     rp.add_argument("file")
 
+
+def _add_selftest(sub) -> None:
+    """The ``selftest`` command's arguments."""
     stt = sub.add_parser("selftest", help="a small campaign, checked byte by byte, one episode simulated again and "
                                            "replayed: one verdict line, exit 0 (pass) or 1 (fail)")
     stt.add_argument("--objects", default=None, help="NAME,... | ID,... (default diced_tomatoes_can,salt,soap_box)")
@@ -159,6 +167,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                  "one, removed)")
     stt.add_argument("--config", default=None, help="TOML configuration file")
 
+
+def _add_objects(sub) -> None:
+    """The ``objects`` command's arguments."""
     o = sub.add_parser("objects", help="the object catalogue")
     osub = o.add_subparsers(dest="objects_command", required=True, metavar="ACTION")
     ol = osub.add_parser("list", help="list the catalogue")
@@ -175,9 +186,15 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the surface the gripper's pads touch: pet, hdpe, pp, cardboard, tinplate or glass "
                          "(default pp)")
 
+
+def _add_report(sub) -> None:
+    """The ``report`` command's arguments."""
     rep = sub.add_parser("report", help="per-object table and the success-vs-stable plot")
     rep.add_argument("dir")
 
+
+def _add_export(sub) -> None:
+    """The ``export`` command's arguments."""
     e = sub.add_parser("export", help="the campaign in the real dataset's layout")
     e.add_argument("dir")
     e.add_argument("--format", required=True, choices=("supermarket6dof",))
@@ -185,12 +202,18 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--allow-incomplete", action="store_true",
                    help="export the labelled attempts of a campaign that lacks some (default: refuse it)")
 
+
+def _add_view(sub) -> None:
+    """The ``view`` command's arguments."""
     v = sub.add_parser("view", help="the grasp-evaluation environment in dm_control's interactive viewer "
                                     "(needs a display; writes nothing)")
     v.add_argument("--object", required=True, help="object name or id")
     v.add_argument("--seed", type=_nonneg_int, default=0, help="the environment's seed (default 0)")
     v.add_argument("--config", default=None, help="TOML configuration file")
 
+
+def _add_study(sub) -> None:
+    """The ``study`` command's arguments."""
     st = sub.add_parser("study", help="the paper's grasp-success study (three representations, 5-fold "
                         "cross-validation, or train on one directory and test on another)")
     st.add_argument("dir", nargs="?", default=None, help="a campaign or a directory in the real dataset's layout")
@@ -212,6 +235,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--jobs", type=_pos_int, default=1,
                     help="training runs at once in worker processes, on the CPU (default 1)")
 
+
+def _add_bench(sub) -> None:
+    """The ``bench`` command's arguments."""
     b = sub.add_parser("bench", help="timing of the episode phases against the physics floor and the goals")
     b.add_argument("--episodes", type=_pos_int, default=8)
     b.add_argument("--json", action="store_true")
@@ -227,6 +253,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also measure a multi-stream run on a local Ray cluster of 1..N workers")
     b.add_argument("--objects", action="store_true",
                    help="also time the physics with each catalogue object in the scene")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    # argparse exits 2 with ``collect.py: error: ...`` on bad arguments, the usage-error exit status of every command
+    p = argparse.ArgumentParser(prog="collect.py", description="The simulated Supermarket-6DoF collection rig "
+                "(UR5 + Robotiq 2F-85 + wrist D435 in MuJoCo).")
+    sub = p.add_subparsers(dest="command", required=True, metavar="SUBCOMMAND")
+    for add in (_add_run, _add_trial, _add_check, _add_replay, _add_selftest, _add_objects, _add_report, _add_export,
+                _add_view, _add_study, _add_bench):
+        add(sub)
     return p
 
 
