@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -511,8 +513,13 @@ def read_toml_text(path: str | Path, what: str = "config") -> str:
     if str(path) == "":
         raise InputError(f"{what} '': empty file name")
     try:
-        with open(p, "rb") as f:
-            raw = f.read(MAX_TOML_BYTES + 1)     # a bound: /dev/zero or a huge file is not a configuration
+        if stat.S_ISDIR(os.stat(p).st_mode):
+            raise IsADirectoryError
+        # non-blocking: a FIFO given as a configuration must not block the open (it is refused below)
+        with os.fdopen(os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0)), "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise InputError(f"{what} {p}: not a regular file, not a TOML file")
+            raw = f.read(MAX_TOML_BYTES + 1)     # a bound: a huge file is not a configuration
     except IsADirectoryError:
         raise InputError(f"{what} {p}: is a directory, not a TOML file") from None
     except OSError as e:

@@ -234,3 +234,24 @@ def test_an_over_long_out_is_one_line(tmp_path, what):
     args = (["trial", "--object", "salt", "--seed", "1", "--out", f"{long}.mcap"] if what == "trial"
             else ["run", *ARGS, "--out", long, "--no-progress"])
     refused(bounded(*args), "file name too long")
+
+
+def test_a_fifo_as_config_is_refused_at_once(tmp_path):
+    fifo = tmp_path / "config.toml"
+    os.mkfifo(fifo)
+    refused(bounded("trial", "--object", "salt", "--seed", "1", "--config", fifo), "not a regular file")
+
+
+def test_a_fifo_as_a_campaigns_config_is_refused_at_once(copy):
+    (copy / "config.toml").unlink()
+    os.mkfifo(copy / "config.toml")
+    refused(bounded("check", copy), "not a regular file")
+
+
+def test_out_of_memory_is_one_line(monkeypatch):
+    from rig import cli
+
+    def exhausted(a):
+        raise MemoryError
+    monkeypatch.setitem(cli.COMMANDS, "check", exhausted)     # what an input too large for the machine raises
+    refused(collect("check", "somewhere"), "out of memory")
