@@ -125,15 +125,16 @@ def read_episode_bytes(path) -> bytes:
 
 
 def _zstd_bounded(data: bytes, limit: int) -> bytes:
-    """Decompress a zstd chunk in pieces, stopping as soon as more than ``limit`` bytes come out."""
-    out = bytearray()
+    """Decompress a zstd chunk into a buffer of at most ``limit + 1`` bytes: more than ``limit`` bytes out means
+    the chunk holds more than it declares (the frame's own content size, which a file can forge, is not used)."""
     with zstandard.ZstdDecompressor().stream_reader(io.BytesIO(data), read_across_frames=True) as r:
+        out = r.read(limit + 1)
         while len(out) <= limit:
-            piece = r.read(min(1 << 20, limit + 1 - len(out)))
+            piece = r.read(limit + 1 - len(out))
             if not piece:
                 break
             out += piece
-    return bytes(out)
+    return out
 
 
 def chunk_payload(chunk: Chunk) -> bytes:
