@@ -255,3 +255,11 @@ def test_out_of_memory_is_one_line(monkeypatch):
         raise MemoryError
     monkeypatch.setitem(cli.COMMANDS, "check", exhausted)     # what an input too large for the machine raises
     refused(collect("check", "somewhere"), "out of memory")
+
+
+def test_a_deeply_nested_journal_line_is_a_violation(copy):
+    j = copy / "episodes.jsonl"
+    j.write_text("[" * 100000 + "]" * 100000 + "\n" + j.read_text())
+    r = bounded("check", copy)
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr[-2000:]
+    assert "line 1: not a JSON line" in r.stdout, r.stdout

@@ -121,7 +121,7 @@ def read_journal_lines(directory: Path) -> list[JournalLine]:
         where = f"{p}: line {i + 1}"
         try:
             data = json.loads(line.decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError):
+        except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):   # RecursionError: nested too deeply
             if all(blank(rest) for rest in lines[i + 1:]):
                 break  # a line cut by a kill
             out.append(JournalLine(i + 1, None, f"{where}: not a JSON line"))
