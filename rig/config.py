@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import stat
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -373,40 +375,69 @@ def _preset_values(values: dict[str, Any]) -> dict[str, Any]:
     return values
 
 
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_bool(value: Any, key: str, default: Any) -> bool:
+    if not isinstance(value, bool):
+        raise InputError(f"{key} = {value!r}: expected true or false")
+    return value
+
+
+def _check_int(value: Any, key: str, default: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"{key} = {value!r}: expected an integer")
+    return value
+
+
+def _check_float(value: Any, key: str, default: Any) -> float:
+    if not _is_number(value):
+        raise InputError(f"{key} = {value!r}: expected a number")
+    value = float(value)
+    if not math.isfinite(value):
+        raise InputError(f"{key} = {value!r}: not a finite number")
+    return value
+
+
+def _check_str(value: Any, key: str, default: Any) -> str:
+    if not isinstance(value, str):
+        raise InputError(f"{key} = {value!r}: expected a string")
+    return value
+
+
+def _check_tuple(value: Any, key: str, default: Any) -> tuple:
+    if not isinstance(value, (list, tuple)) or len(value) != len(default) or not all(map(_is_number, value)):
+        raise InputError(f"{key} = {value!r}: expected a list of {len(default)} numbers")
+    value = tuple(float(v) for v in value)
+    if not all(math.isfinite(v) for v in value):
+        raise InputError(f"{key} = {list(value)!r}: not a list of finite numbers")
+    return value
+
+
+#: The type check (and conversion) of a config value, by the field's type.
+_TYPE_CHECKS = {bool: _check_bool, int: _check_int, float: _check_float, str: _check_str, tuple: _check_tuple}
+
+
+def _check_range(value: Any, md: Any, key: str) -> None:
+    lo, hi = md.get("lo"), md.get("hi")
+    if lo is not None and value < lo:
+        raise InputError(f"{key} = {value}: below the minimum {lo}")
+    if hi is not None and value > hi:
+        raise InputError(f"{key} = {value}: above the maximum {hi}")
+
+
 def _check_value(value: Any, f: dataclasses.Field, key: str, default: Any) -> Any:
     """Type-check and range-check one value, converting ints to floats and lists to tuples."""
     want = f.metadata.get("kind") or type(default)
-    if want is bool:
-        if not isinstance(value, bool):
-            raise InputError(f"{key} = {value!r}: expected true or false")
-    elif want is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise InputError(f"{key} = {value!r}: expected an integer")
-    elif want is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise InputError(f"{key} = {value!r}: expected a number")
-        value = float(value)
-        if not math.isfinite(value):
-            raise InputError(f"{key} = {value!r}: not a finite number")
-    elif want is str:
-        if not isinstance(value, str):
-            raise InputError(f"{key} = {value!r}: expected a string")
-    elif want is tuple:
-        if (not isinstance(value, (list, tuple)) or len(value) != len(default)
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
-            raise InputError(f"{key} = {value!r}: expected a list of {len(default)} numbers")
-        value = tuple(float(v) for v in value)
-        if not all(math.isfinite(v) for v in value):
-            raise InputError(f"{key} = {list(value)!r}: not a list of finite numbers")
+    check = _TYPE_CHECKS.get(want)
+    if check is not None:
+        value = check(value, key, default)
     md = f.metadata
     if md.get("choices") and value not in md["choices"]:
         raise InputError(f"{key} = {value!r}: expected one of {', '.join(map(str, md['choices']))}")
     if want in (int, float):
-        lo, hi = md.get("lo"), md.get("hi")
-        if lo is not None and value < lo:
-            raise InputError(f"{key} = {value}: below the minimum {lo}")
-        if hi is not None and value > hi:
-            raise InputError(f"{key} = {value}: above the maximum {hi}")
+        _check_range(value, md, key)
     return value
 
 
@@ -482,8 +513,13 @@ def read_toml_text(path: str | Path, what: str = "config") -> str:
     if str(path) == "":
         raise InputError(f"{what} '': empty file name")
     try:
-        with open(p, "rb") as f:
-            raw = f.read(MAX_TOML_BYTES + 1)     # a bound: /dev/zero or a huge file is not a configuration
+        if stat.S_ISDIR(os.stat(p).st_mode):
+            raise IsADirectoryError
+        # non-blocking: a FIFO given as a configuration must not block the open (it is refused below)
+        with os.fdopen(os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0)), "rb") as f:
+            if not stat.S_ISREG(os.fstat(f.fileno()).st_mode):
+                raise InputError(f"{what} {p}: not a regular file, not a TOML file")
+            raw = f.read(MAX_TOML_BYTES + 1)     # a bound: a huge file is not a configuration
     except IsADirectoryError:
         raise InputError(f"{what} {p}: is a directory, not a TOML file") from None
     except OSError as e:
@@ -497,24 +533,30 @@ def read_toml_text(path: str | Path, what: str = "config") -> str:
                          f"TOML files are UTF-8") from None
 
 
+def parse_toml(text: str, source: str, invalid: str) -> dict[str, Any]:
+    """TOML text as a dict. InputError ``"{invalid}: {reason}"`` when it is not valid TOML, and one naming
+    ``source`` when it nests too deeply for the parser to follow (valid TOML, but a configuration nests its
+    tables two levels deep at most: Python's ``tomllib`` recurses once per level and stops at about 300)."""
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"{invalid}: {e}") from None
+    except RecursionError:
+        raise InputError(f"{source}: arrays or tables nested too deeply to read (a configuration nests two "
+                         f"levels deep)") from None
+
+
 def load_config(path: str | Path | None) -> Config:
     """Load a TOML configuration file (None = the defaults)."""
     if path is None:
         return Config().validate()
     p = Path(path)
-    text = read_toml_text(path)
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"config {p} is not valid TOML: {e}") from None
+    data = parse_toml(read_toml_text(path), f"config {p}", f"config {p} is not valid TOML")
     return config_from_dict(data, source=str(p))
 
 
 def config_from_toml(text: str, source: str = "config", retired: str = "refuse") -> Config:
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"{source} is not valid TOML: {e}") from None
+    data = parse_toml(text, source, f"{source} is not valid TOML")
     return config_from_dict(data, source=source, retired=retired)
 
 
