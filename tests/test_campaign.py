@@ -65,6 +65,7 @@ def test_check_catches_an_altered_journal(reference, tmp_path):
     assert r.returncode == 1 and "scan_index" in r.stdout
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_same_journal(reference, tmp_path):
     d = tmp_path / "w2"
     collect("run", *ARGS, "--workers", "2", "--out", d, check=True)
@@ -144,6 +145,7 @@ print(worker_start_method())
 """
 
 
+@pytest.mark.slow
 def test_workers_are_forked_only_from_a_process_without_threads_or_gl():
     # `collect.py run` forks its workers (they inherit the imports); a second thread or an EGL display set up
     # by a render (the GL driver's threads do not survive a fork) make it spawn them
@@ -175,6 +177,7 @@ print(*methods, threading.active_count())
 """
 
 
+@pytest.mark.slow
 def test_a_second_campaign_in_the_same_process_forks_its_workers_too(tmp_path):
     # a finished pool leaves no thread behind (its queues' feeder threads, tqdm's monitor of a hidden bar)
     r = subprocess.run([sys.executable, "-c", _TWO_POOLS, str(tmp_path)], capture_output=True, text=True,
@@ -183,6 +186,7 @@ def test_a_second_campaign_in_the_same_process_forks_its_workers_too(tmp_path):
     assert r.stdout.split() == ["fork", "fork", "1"], r.stdout + r.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_spawned_workers_give_the_same_journal_as_one_worker(reference, tmp_path, monkeypatch):
     # the spawn path (a process that has rendered); the command-line runs above fork their workers
     from rig.campaign import pool, runner
@@ -203,6 +207,7 @@ def test_spawned_workers_give_the_same_journal_as_one_worker(reference, tmp_path
     assert comparable(d) == comparable(reference)
 
 
+@pytest.mark.slow
 def test_streams_that_move_between_workers_give_the_same_episodes(tmp_path):
     args = ["--objects", "salt,soap_box,diced_tomatoes_can", "--attempts", "3", "--upright", "1", "--seed", "2",
             "--no-progress"]
@@ -216,6 +221,7 @@ def test_streams_that_move_between_workers_give_the_same_episodes(tmp_path):
         assert (two / f).read_bytes() == (one / f).read_bytes(), f
 
 
+@pytest.mark.slow
 def test_ray_backend_gives_the_same_journal(reference, tmp_path):
     pytest.importorskip("ray")
     d = tmp_path / "ray"
@@ -225,6 +231,7 @@ def test_ray_backend_gives_the_same_journal(reference, tmp_path):
     assert check_campaign(d) == []
 
 
+@pytest.mark.slow
 def test_kill_9_then_resume_equals_an_uninterrupted_run(reference, tmp_path):
     d = tmp_path / "killed"
     p = subprocess.Popen([sys.executable, str(ROOT / "collect.py"), "run", *ARGS, "--workers", "1", "--out", str(d)],
@@ -355,6 +362,7 @@ def test_unwritable_out_and_bad_config(tmp_path):
     assert r.returncode == 2 and "protocol.attempts" in r.stderr and not d.exists()
 
 
+@pytest.mark.slow
 def test_a_killed_worker_fails_the_run_and_resume_completes_it(reference, tmp_path):
     d = tmp_path / "workerkill"
     p = subprocess.Popen([sys.executable, str(ROOT / "collect.py"), "run", *ARGS, "--workers", "2", "--out", str(d),

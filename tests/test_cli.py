@@ -3,6 +3,7 @@
 import json
 import os
 
+import pytest
 from conftest import ROOT, collect, collect_process
 
 
@@ -138,6 +139,7 @@ except RuntimeError as e:
 """
 
 
+@pytest.mark.slow
 def test_bench_campaigns_run_in_a_forked_child_that_reports_its_failures():
     import subprocess
     import sys

@@ -132,6 +132,7 @@ def test_a_fresh_run_into_a_campaign_being_written_names_the_writer(copy):
     assert tree(copy) == before
 
 
+@pytest.mark.slow
 def test_a_running_campaign_refuses_writers_and_readers(tmp_path):
     d = tmp_path / "live"
     p = spawn_run(ARGS2, d)
@@ -152,6 +153,7 @@ def test_a_running_campaign_refuses_writers_and_readers(tmp_path):
     assert check_campaign(d) == []
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["fresh", "resume"])
 def test_two_writers_at_once_one_wins(small, tmp_path, mode):
     d = tmp_path / "two"
@@ -174,6 +176,7 @@ def test_two_writers_at_once_one_wins(small, tmp_path, mode):
 # ------------------------------------------------------------------------------------ 3. signals
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
 def test_sigterm_and_sighup_stop_like_ctrl_c(tmp_path, sig):
     d = tmp_path / "sig"
@@ -209,6 +212,7 @@ def test_sigterm_and_sighup_stop_like_ctrl_c(tmp_path, sig):
     assert check_campaign(d) == []
 
 
+@pytest.mark.slow
 def test_ctrl_c_with_two_workers_stops_at_once(tmp_path):
     d = tmp_path / "int"
     p = subprocess.Popen([sys.executable, str(ROOT / "collect.py"), "run", *ARGS2, "--out", str(d), "--no-progress",
@@ -233,6 +237,7 @@ def test_ctrl_c_with_two_workers_stops_at_once(tmp_path):
     assert temporaries(d) == []
 
 
+@pytest.mark.slow
 def test_workers_die_with_a_killed_parent(tmp_path):
     d = tmp_path / "k9"
     long = ["--objects", "salt,soap_box", "--attempts", "12", "--upright", "4", "--seed", "5"]

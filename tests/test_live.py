@@ -237,6 +237,7 @@ def test_off_by_default_nothing_is_served(monkeypatch, tmp_path):
     assert "live" not in r.stderr
 
 
+@pytest.mark.slow
 def test_run_live_worker_k_serves_port_plus_k(tmp_path, no_servers_left):
     port = free_port(2)
     viewers = [Viewer(port + k, topics={"/episode/result", "/tf", "/scene", "/camera/color/image"})

@@ -369,7 +369,8 @@ def _write_mm_copy(obj: O.ObjectModel, path: Path, yaw_deg: float, offset_mm=(12
     trimesh.Trimesh(V, obj.visual_faces, process=False).export(path)
 
 
-@pytest.mark.parametrize("name,yaw_deg,suffix", [("sunscreen_tube", 90.0, ".stl"), ("soap_box", 30.0, ".ply")])
+@pytest.mark.parametrize("name,yaw_deg,suffix", [pytest.param("sunscreen_tube", 90.0, ".stl", marks=pytest.mark.slow),
+                                            ("soap_box", 30.0, ".ply")])
 def test_import_of_a_built_mesh_in_millimetres_gives_it_back(tmp_path, name, yaw_deg, suffix):
     objects_dir = tmp_path / "objects"
     objects_dir.mkdir()

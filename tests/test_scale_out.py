@@ -72,6 +72,7 @@ def two_seeds(tmp_path_factory):
     return base / "both", alone, r.stdout
 
 
+@pytest.mark.slow
 def test_several_seeds_are_campaigns_each_equal_to_its_seed_alone(two_seeds):
     both, alone, stdout = two_seeds
     assert sorted(p.name for p in both.iterdir()) == [".lock", "seed_3", "seed_4"]
@@ -87,6 +88,7 @@ def test_several_seeds_are_campaigns_each_equal_to_its_seed_alone(two_seeds):
     refused(r, "seed_3, seed_4")
 
 
+@pytest.mark.slow
 def test_several_seeds_resume_per_directory_and_add_seeds(two_seeds, tmp_path):
     both, alone, _ = two_seeds
     d = tmp_path / "both"
@@ -104,6 +106,7 @@ def test_several_seeds_resume_per_directory_and_add_seeds(two_seeds, tmp_path):
     assert len(read_journal(d / "seed_5")) == 2
 
 
+@pytest.mark.slow
 def test_several_seeds_refusals_leave_everything_as_it_was(two_seeds, tmp_path):
     both, _, _ = two_seeds
     # a fresh run into a directory that holds anything
@@ -142,6 +145,7 @@ def cluster():
     c.shutdown()
 
 
+@pytest.mark.slow
 def test_workers_import_the_code_shipped_in_the_runtime_env(cluster):
     import ray
 
@@ -174,6 +178,7 @@ def test_a_worker_with_other_versions_is_refused():
     assert env["pip"]["packages"] == [f"{k}=={v}" for k, v in want.items()]
 
 
+@pytest.mark.slow
 def test_several_seeds_on_the_cluster_equal_each_seed_alone_locally(cluster, two_seeds, tmp_path):
     _, alone, _ = two_seeds
     d = tmp_path / "cluster"
@@ -185,6 +190,7 @@ def test_several_seeds_on_the_cluster_equal_each_seed_alone_locally(cluster, two
         assert check_campaign(d / f"seed_{s}") == []
 
 
+@pytest.mark.slow
 def test_bench_ray_measures_each_worker_count_up_to_n():
     pytest.importorskip("ray")
     from rig.bench import bench_ray
@@ -192,6 +198,7 @@ def test_bench_ray_measures_each_worker_count_up_to_n():
     assert [p["workers"] for p in r["points"]] == [1, 2] and r["identical"]
 
 
+@pytest.mark.slow
 def test_scaling_and_cost_figures_have_their_shape():
     pytest.importorskip("ray")
     from rig.campaign.scaling import format_cost, format_scaling, measure_episode_cost, measure_scaling, run_cost
@@ -207,6 +214,7 @@ def test_scaling_and_cost_figures_have_their_shape():
     assert cost["core_hours"] == pytest.approx(100_000 * 0.5 / 3600) and cost["disk_gb"] == pytest.approx(150.2)
 
 
+@pytest.mark.slow
 def test_several_seeds_stopped_by_sigterm_resume_with_the_printed_command(two_seeds, tmp_path):
     import shlex
     import signal

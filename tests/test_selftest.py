@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from conftest import collect
 
 from rig.campaign.check import check_campaign
@@ -13,6 +14,7 @@ from rig.campaign.journal import JOURNAL, mcap_path, read_journal
 from rig.campaign.selftest import pick_episode, rerun_problems
 
 
+@pytest.mark.slow
 def test_selftest_passes_with_one_verdict_line_and_keeps_its_campaign_when_asked(tmp_path):
     out = tmp_path / "st"
     r = collect("selftest", "--objects", "salt,soap_box", "--attempts", "3", "--upright", "1", "--out", out)
@@ -43,6 +45,7 @@ def test_selftest_passes_with_one_verdict_line_and_keeps_its_campaign_when_asked
                for p in rerun_problems(out, records, wrong))
 
 
+@pytest.mark.slow
 def test_selftest_without_out_leaves_nothing_behind(tmp_path, monkeypatch):
     monkeypatch.setenv("TMPDIR", str(tmp_path))
     import tempfile

@@ -329,6 +329,7 @@ def test_device_selection():
             select_device("cuda")
 
 
+@pytest.mark.slow
 def test_study_workers_stop_at_the_pools_sigterm_under_the_stop_handlers():
     """The training pool's workers do not keep the command's stop handlers: its terminate ends them at once."""
     import multiprocessing as mp
@@ -344,6 +345,7 @@ def test_study_workers_stop_at_the_pools_sigterm_under_the_stop_handlers():
     assert got == (signal.SIG_DFL, signal.SIG_IGN)
 
 
+@pytest.mark.slow
 def test_parallel_jobs_give_the_same_models(campaign, tmp_path, capsys):
     curves = []
     for jobs in ("1", "2"):

@@ -59,6 +59,7 @@ def test_obvious_outcome_suite(name):
     _check(run_suite([name], forces_n=(100.0, 235.0), seeds=(0, 1, 2), config=IDEAL))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv", [["obvious", "--forces", "500"], ["obvious", "--seeds", "x"],
                                   ["obvious", "--objects", "nosuch"], ["mechanics", "--forces", "abc"],
                                   ["convergence", "--objects", "nosuch"]])
