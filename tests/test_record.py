@@ -4,126 +4,44 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import struct
-import subprocess
-from pathlib import Path
 
 import cv2
-import foxglove
 import mujoco
 import numpy as np
 import pytest
-from conftest import ROOT, node_checker
-from foxglove.messages import Log, Timestamp
-from scipy.spatial.transform import Rotation
+from conftest import ROOT
+from record_scene import N_CANDIDATES, N_SAMPLES, START_NS, TETRA_M, build_model, make_streams, simulate
 
-from rig import atomic
 from rig.config import CloudConfig
 from rig.episode.streams import EpisodeStreams
 from rig.errors import InputError
-from rig.frames import make_T, pose_dict, quat_wxyz_to_mat, world_T_optical_from_camera, xyzw_to_wxyz
-from rig.io import mcap_writer as rec
+from rig.frames import make_T, pose_dict, quat_wxyz_to_mat, xyzw_to_wxyz
 from rig.io.episode_record import metadata_strings
 from rig.io.mcap_reader import EpisodeMessage, crop_config, read_episode, read_scan_streams
 from rig.io.mcap_writer import write_episode_mcap
 from rig.io.scene_geometry import frame_names, scene_geometry
 from rig.io.topics import OPTICAL_FRAME, TOPICS
-from rig.model.objects import attach_object, box_object
+from rig.model.objects import box_object
 from rig.sensing.cloud import crop_mask
 from rig.sensing.pinhole import Intrinsics, backproject
 
 CHECKER_DIR = ROOT / ".ci" / "mcap_check"
 
-START_NS = 1_700_000_000_123_456_789
-TETRA_M = np.array([[0.10, 0.00, 0.00], [0.16, 0.00, 0.00], [0.10, 0.05, 0.00], [0.10, 0.00, 0.07]])
-N_SAMPLES, STEPS_PER_SAMPLE = 40, 15          # 30 ms between samples at the 2 ms timestep
-N_CANDIDATES = 60
-
-
-def _build_model() -> mujoco.MjModel:
-    G = mujoco.mjtGeom
-    spec = mujoco.MjSpec()
-    spec.option.timestep = 0.002
-    spec.worldbody.add_geom(name="table", type=G.mjGEOM_PLANE, size=[0.8, 0.6, 0.05], rgba=[0.7, 0.7, 0.7, 1])
-    link1 = spec.worldbody.add_body(name="link1", pos=[0.0, 0.0, 0.4])
-    link1.add_joint(name="j1", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1], damping=0.01)
-    link1.add_geom(name="link1_visual", type=G.mjGEOM_CYLINDER, size=[0.04, 0.1, 0], group=2, contype=0,
-                   conaffinity=0, rgba=[0.1, 0.2, 0.9, 1])
-    link2 = link1.add_body(name="link2", pos=[0.2, 0.0, 0.1], quat=[0.9238795, 0.0, 0.3826834, 0.0])
-    link2.add_joint(name="j2", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0], damping=0.01)
-    link2.add_geom(name="link2_capsule", type=G.mjGEOM_CAPSULE, size=[0.03, 0.08, 0], pos=[0, 0, 0.05],
-                   rgba=[0.9, 0.5, 0.1, 1])
-    link2.add_camera(name="wrist_camera", pos=[0.0, 0.0, 0.15], quat=[0.7071068, 0.7071068, 0.0, 0.0])
-    link3 = link2.add_body(name="link3", pos=[0.0, 0.0, 0.15])
-    link3.add_joint(name="j3", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0], damping=0.01)
-    link3.add_geom(name="link3_collision", type=G.mjGEOM_BOX, size=[0.02, 0.03, 0.04], group=3)
-    link3.add_geom(name="link3_hidden", type=G.mjGEOM_SPHERE, size=[0.02, 0, 0], group=1, rgba=[1, 1, 1, 0])
-    spec.add_mesh(name="tetra", uservert=TETRA_M.ravel().tolist(), userface=[0, 2, 1, 0, 1, 3, 0, 3, 2, 1, 2, 3])
-    link3.add_geom(name="link3_mesh", type=G.mjGEOM_MESH, meshname="tetra", group=1, contype=0, conaffinity=0,
-                   rgba=[0.2, 0.8, 0.2, 1])
-    link3.add_body(pos=[0.0, 0.05, 0.0])         # an unnamed body without geometry: frame "body_<id>"
-    attach_object(spec, box_object(size_m=(0.05, 0.04, 0.12)), pos=(-0.5, 0.05, 0.1))
-    return spec.compile()
-
 
 @pytest.fixture(scope="module")
 def model() -> mujoco.MjModel:
-    return _build_model()
+    return build_model()
 
 
 @pytest.fixture(scope="module")
 def sim(model):
     """Real MuJoCo stepping: the arm swings under gravity and the object falls onto the table."""
-    data = mujoco.MjData(model)
-    data.qvel[:3] = [1.5, -2.0, 3.0]
-    cam = model.camera("wrist_camera").id
-    times, xpos, xquat, world_T_opt = [], [], [], []
-    mujoco.mj_forward(model, data)
-    for _ in range(N_SAMPLES):
-        times.append(float(data.time))
-        xpos.append(data.xpos.copy())
-        xquat.append(data.xquat.copy())
-        world_T_opt.append(world_T_optical_from_camera(data.cam_xpos[cam], data.cam_xmat[cam]))
-        cam_xmat = data.cam_xmat[cam].reshape(3, 3).copy()          # MuJoCo's own camera pose, last sample
-        for _ in range(STEPS_PER_SAMPLE):
-            mujoco.mj_step(model, data)
-        mujoco.mj_forward(model, data)
-    return dict(times=times, xpos=xpos, xquat=xquat, world_T_opt=world_T_opt, cam_xmat=cam_xmat)
-
-
-def _record() -> dict:
-    return {"episode_id": "box/000", "object": "box", "object_id": 0, "attempt": np.int64(3),
-            "placement": "drop", "pool": "top", "success": np.bool_(True), "stable": False,
-            "candidate_score": np.float64(0.5), "success_ratio_before": 0.25, "invalid": None,
-            "grip_force_n": float("nan"),
-            "grasp_pose": {"position": [0.1, 0.2, 0.3], "orientation": [0.0, 0.0, 0.0, 1.0]}}
-
-
-def _streams(model, sim, rng=None) -> EpisodeStreams:
-    rng = np.random.default_rng(7) if rng is None else rng
-    cands = np.tile(np.eye(4), (N_CANDIDATES, 1, 1))
-    cands[:, :3, :3] = Rotation.random(N_CANDIDATES, random_state=3).as_matrix()
-    cands[:, :3, 3] = rng.uniform(-0.1, 0.1, (N_CANDIDATES, 3)) + [-0.5, 0.0, 0.06]
-    scores = rng.uniform(0.0, 1.0, N_CANDIDATES)
-    return EpisodeStreams(
-        start_ns=START_NS, body_names=[model.body(i).name for i in range(model.nbody)],
-        tf_times_s=sim["times"], tf_xpos=sim["xpos"], tf_xquat=sim["xquat"],
-        phases=[(0.0, "place", "object dropped"), (0.3, "scan", "scan 1"), (0.9, "close", "closing"),
-                (1.001, "lift", "1.001 s * 1e9 is 1000999999.9999999: rounded, not truncated")],
-        rgb=rng.integers(0, 256, (48, 64, 3), dtype=np.uint8),
-        depth_mm=rng.integers(0, 2000, (48, 64)).astype(np.uint16), image_time_s=0.3,
-        camera_info=dict(width=64, height=48, fx=61.5, fy=61.5, cx=31.5, cy=23.5),
-        cloud_points=rng.normal(0.0, 0.05, (300, 3)), cloud_colors=rng.uniform(0.0, 1.0, (300, 3)),
-        cloud_time_s=0.31, candidates_T=cands, candidate_scores=scores, candidates_time_s=0.5,
-        selected_T=cands[7], selected_time_s=0.55, record=_record(),
-        config_toml='[physics]\ntimestep_s = 0.002\n[protocol]\npreset = "paper"\n',
-        camera="wrist_camera", record_updates=[(0.0, {"episode_id": "box/000", "success": None}),
-                                               (0.9, {"episode_id": "box/000", "success": True})])
+    return simulate(model)
 
 
 @pytest.fixture(scope="module")
 def streams(model, sim) -> EpisodeStreams:
-    return _streams(model, sim)
+    return make_streams(model, sim)
 
 
 @pytest.fixture(scope="module")
@@ -476,13 +394,13 @@ def test_record_metadata_and_config(episode, streams):
 
 def test_identical_inputs_give_identical_bytes(model, sim, tmp_path):
     a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
-    write_episode_mcap(a, model, _streams(model, sim, np.random.default_rng(11)))
-    write_episode_mcap(b, model, _streams(model, sim, np.random.default_rng(11)))
+    write_episode_mcap(a, model, make_streams(model, sim, np.random.default_rng(11)))
+    write_episode_mcap(b, model, make_streams(model, sim, np.random.default_rng(11)))
     pa, pb = read_episode(a, decode=False), read_episode(b, decode=False)
     assert [(m.topic, m.log_time_ns, m.data) for m in pa["messages"]] == \
            [(m.topic, m.log_time_ns, m.data) for m in pb["messages"]]
     assert a.read_bytes() == b.read_bytes()
-    write_episode_mcap(b, model, _streams(model, sim, np.random.default_rng(12)))   # different input
+    write_episode_mcap(b, model, make_streams(model, sim, np.random.default_rng(12)))   # different input
     assert a.read_bytes() != b.read_bytes()
 
 
@@ -496,136 +414,3 @@ def test_png_colour_is_lossless(model, streams, tmp_path):
     bgr = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_COLOR)
     np.testing.assert_array_equal(bgr[:, :, ::-1], streams.rgb)
     np.testing.assert_array_equal(read_scan_streams(path)["rgb"], streams.rgb)
-
-
-def test_an_error_mid_write_leaves_no_file(model, streams, tmp_path, monkeypatch):
-    path = tmp_path / "ep.mcap"
-    write_episode_mcap(path, model, streams)
-    before = path.read_bytes()
-
-    class FailingChannel(foxglove.Channel):
-        logged = 0
-
-        def log(self, msg, **kw):
-            FailingChannel.logged += 1
-            if FailingChannel.logged == 20:
-                raise RuntimeError("disk on fire")
-            return super().log(msg, **kw)
-
-    monkeypatch.setattr(rec, "Channel", FailingChannel)
-    with pytest.raises(RuntimeError, match="disk on fire"):
-        write_episode_mcap(path, model, streams)
-    assert path.read_bytes() == before                        # the old whole file is untouched
-    new = tmp_path / "new.mcap"
-    with pytest.raises(RuntimeError):
-        FailingChannel.logged = 0
-        write_episode_mcap(new, model, streams)
-    assert not new.exists() and list(tmp_path.iterdir()) == [path]   # no temp file left behind
-    monkeypatch.undo()
-
-    def no_rename(*a, **k):
-        raise OSError("rename failed")
-
-    monkeypatch.setattr(atomic.os, "replace", no_rename)
-    with pytest.raises(OSError):
-        write_episode_mcap(new, model, streams)
-    assert list(tmp_path.iterdir()) == [path]
-
-
-def test_inconsistent_streams_are_refused(model, streams, tmp_path):
-    import dataclasses
-    bad = dataclasses.replace(streams, body_names=["world", "wrong"] + streams.body_names[2:])
-    with pytest.raises(ValueError, match="body_names"):
-        write_episode_mcap(tmp_path / "x.mcap", model, bad)
-    bad = dataclasses.replace(streams, tf_xpos=streams.tf_xpos[:-1])
-    with pytest.raises(ValueError, match="tf"):
-        write_episode_mcap(tmp_path / "x.mcap", model, bad)
-    assert not list(tmp_path.iterdir())
-
-
-def _chunk_offset(data: bytes) -> int:
-    pos = 8
-    while pos < len(data) - 8:
-        op, length = data[pos], struct.unpack_from("<Q", data, pos + 1)[0]
-        if op == 0x06:
-            return pos
-        pos += 9 + length
-    raise AssertionError("no chunk")
-
-
-def _flip(data: bytes, at: int) -> bytes:
-    b = bytearray(data)
-    b[at] ^= 0x5A
-    return bytes(b)
-
-
-def _corrupt_files(episode, tmp_path) -> dict[str, Path]:
-    path, _, ep = episode
-    data = path.read_bytes()
-    footer_summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]
-    chunk = _chunk_offset(data)
-    files = {
-        "not an MCAP file": b"[physics]\ntimestep_s = 0.002\n" * 10,
-        "truncated": data[: len(data) // 2],
-        "chunk": _flip(data, chunk + 9 + 200),                       # inside the compressed records
-        "attachment": _flip(data, data.index(ep["config_toml"].encode()) + 3),
-        "summary": _flip(data, footer_summary_start + 12),
-    }
-    out = {}
-    for name, content in files.items():
-        p = tmp_path / f"{name.replace(' ', '_')}.mcap"
-        p.write_bytes(content)
-        out[name] = p
-    return out
-
-
-def test_bad_files_raise_input_error(episode, tmp_path):
-    files = _corrupt_files(episode, tmp_path)
-    with pytest.raises(InputError, match="not an MCAP file"):
-        read_episode(files["not an MCAP file"])
-    with pytest.raises(InputError, match="truncated"):
-        read_episode(files["truncated"])
-    for name in ("chunk", "attachment", "summary"):
-        with pytest.raises(InputError, match="corrupt"):
-            read_episode(files[name])
-    with pytest.raises(InputError, match="cannot read"):
-        read_episode(tmp_path / "missing.mcap")
-    # a whole MCAP file without an episode record
-    ctx = foxglove.Context()
-    other = tmp_path / "other.mcap"
-    with foxglove.open_mcap(other, context=ctx):
-        ch = foxglove.Channel("/log", schema=Log.get_schema(), message_encoding="protobuf", context=ctx)
-        ch.log(Log(timestamp=Timestamp(1, 0), message="hello").encode(), log_time=1_000_000_000)
-    with pytest.raises(InputError, match="no episode record"):
-        read_episode(other)
-    # without /episode/result the record comes from the metadata strings
-    only_meta = tmp_path / "meta.mcap"
-    ctx = foxglove.Context()
-    with foxglove.open_mcap(only_meta, context=ctx) as w:
-        ch = foxglove.Channel("/log", schema=Log.get_schema(), message_encoding="protobuf", context=ctx)
-        ch.log(Log(timestamp=Timestamp(1, 0), message="hello").encode(), log_time=1_000_000_000)
-        w.write_metadata("episode", metadata_strings({"success": True, "pool": "top", "slip_mm": None}))
-    assert read_episode(only_meta)["record"] == {"success": True, "pool": "top", "slip_mm": None}
-
-
-def test_node_checker_agrees(episode, tmp_path):
-    checker = node_checker()
-    path, _, ep = episode
-    run = subprocess.run([*checker, "--json", str(path)], capture_output=True,
-                         text=True, timeout=60)
-    assert run.returncode == 0, run.stderr
-    out = json.loads(run.stdout)
-    assert out["topics"] == ep["topics"] and out["schemas"] == ep["schemas"]
-    assert out["metadata"] == ["episode"] and out["attachments"] == ["config.toml"]
-    for name, bad in _corrupt_files(episode, tmp_path).items():
-        run = subprocess.run([*checker, str(bad)], capture_output=True, text=True, timeout=60)
-        assert run.returncode == 1 and "error:" in run.stderr, name
-    # a JSON schema a viewer cannot type (a type list) is refused too
-    ctx = foxglove.Context()
-    bad = tmp_path / "union.mcap"
-    with foxglove.open_mcap(bad, context=ctx):
-        ch = foxglove.Channel("/r", context=ctx, schema={"type": "object", "title": "r",
-                                                         "properties": {"a": {"type": ["string", "null"]}}})
-        ch.log({"a": None}, log_time=1)
-    run = subprocess.run([*checker, str(bad)], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 1 and "JSON schema r.a" in run.stderr
