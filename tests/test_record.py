@@ -9,7 +9,6 @@ import cv2
 import mujoco
 import numpy as np
 import pytest
-from conftest import ROOT
 from record_scene import N_CANDIDATES, N_SAMPLES, START_NS, TETRA_M, build_model, make_streams, simulate
 
 from rig.config import CloudConfig
@@ -24,8 +23,6 @@ from rig.io.topics import OPTICAL_FRAME, TOPICS
 from rig.model.objects import box_object
 from rig.sensing.cloud import crop_mask
 from rig.sensing.pinhole import Intrinsics, backproject
-
-CHECKER_DIR = ROOT / ".ci" / "mcap_check"
 
 
 @pytest.fixture(scope="module")
