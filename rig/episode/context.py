@@ -151,7 +151,7 @@ class EpisodeContext:
     rngs: dict[str, np.random.Generator]
     record: EpisodeRecord
     recorder: Recorder
-    grip: GripMonitor | None = None
+    grip: GripMonitor                  # samples the grip from the start of the close (the runner makes it)
     results: dict[str, PhaseResult] = field(default_factory=dict)
     errors: Draws = field(default_factory=lambda: Draws())   # the phases' draws so far (written by the runner)
 

@@ -33,7 +33,12 @@ class PhaseResult:
     """The base of every phase's result (each a frozen dataclass with these two fields, or properties)."""
 
     message: str                   # the phase's line on /episode/phase ('' in a partial result: no line)
-    ends_episode: bool = False     # the protocol stops after this phase (a failed lift: no stability test)
+
+    @property
+    def ends_episode(self) -> bool:
+        """The protocol stops after this phase (a failed lift: no stability test); a result's field or property
+        overrides it."""
+        return False
 
     def record_fields(self) -> RecordFields:
         """The record fields this phase measured (the runner writes them into the record after the phase)."""

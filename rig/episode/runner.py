@@ -295,6 +295,7 @@ class EpisodeRunner:
         if ctx.record.invalid is not None:
             raise EpisodeInvalid(ctx.record.invalid)
         scan = ctx.result(ScanResult)
+        assert ctx.record.object_pose is not None        # a valid scan: the place phase has run to its end
         return {"capture": scan.capture, "cloud": scan.cloud, "processed": scan.processed,
                 "world_T_optical": scan.world_T_optical,
                 "world_T_object": T_from_pose_dict(ctx.record.object_pose)}
@@ -315,6 +316,8 @@ class EpisodeRunner:
         spec = EpisodeSpec(attempt=0, placement=placement, scan_index=scan_index, seed=seed,
                            success_ratio_before=0.0)
         ctx = self.run_episode(spec, phases=(protocol_phases.place,), record_streams=False)
+        if ctx.record.object_pose is None:          # the placement gave up before it had a pose
+            raise EpisodeInvalid(ctx.record.invalid or "no placement")
         return T_from_pose_dict(ctx.record.object_pose)
 
     def plan_grasp(self, world_T_grasp: np.ndarray, q_from: np.ndarray | None = None):

@@ -61,6 +61,18 @@ class EpisodeStreams:
     cloud_pixels: np.ndarray | None = None
 
 
+def _published_cloud(scan: ScanResult | None) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """The published cloud's points, colours (None without colour) and pixel indices, all None before the scan:
+    the scan in the world frame, cropped to the workspace box (the cloud pipeline's first step); the whole field
+    of view stays in the depth image and its calibration. The scan's preprocessing has cropped these very points
+    already."""
+    if scan is None:
+        return None, None, None
+    cloud, keep = scan.cloud, scan.processed.cropped
+    colors = None if cloud.colors is None else np.take(cloud.colors, keep, axis=0)
+    return np.take(cloud.points, keep, axis=0), colors, cloud.pixel_index[keep]     # take: = points[keep], faster
+
+
 def episode_streams(ctx: EpisodeContext) -> EpisodeStreams:
     """What the episode has recorded so far, as :class:`EpisodeStreams` (the inputs of the episode file and of
     the live stream). The record leaves out the measured wall time, so the same seed
@@ -70,14 +82,10 @@ def episode_streams(ctx: EpisodeContext) -> EpisodeStreams:
     cands = ctx.find(CandidatesResult)
     sel = ctx.find(SelectResult)
     cap = None if scan is None else scan.capture
-    cloud = None if scan is None else scan.cloud
     t_scan = None if scan is None else scan.time_s
     sampled = None if cands is None else cands.candidates
     intr = rig.intr
-    # the published cloud: the scan in the world frame, cropped to the workspace box (the cloud pipeline's
-    # first step); the whole field of view stays in the depth image and its calibration. The scan's
-    # preprocessing has cropped these very points already.
-    keep = None if cloud is None else scan.processed.cropped
+    cloud_points, cloud_colors, cloud_pixels = _published_cloud(scan)
     return EpisodeStreams(
         start_ns=start_ns_for(rig.object_id, ctx.spec.attempt), body_names=rig.body_names,
         tf_times_s=s.tf_times_s, tf_xpos=s.tf_xpos, tf_xquat=s.tf_xquat, phases=s.phases,
@@ -85,9 +93,8 @@ def episode_streams(ctx: EpisodeContext) -> EpisodeStreams:
         image_time_s=t_scan, camera_info=None if cap is None else {
             "width": intr.width, "height": intr.height, "fx": intr.fx, "fy": intr.fy, "cx": intr.cx,
             "cy": intr.cy},
-        cloud_points=None if cloud is None else np.take(cloud.points, keep, axis=0),   # = points[keep], faster
-        cloud_colors=None if cloud is None or cloud.colors is None else np.take(cloud.colors, keep, axis=0),
-        cloud_pixels=None if cloud is None else cloud.pixel_index[keep],   # /scan/points: a decimated view
+        cloud_points=cloud_points, cloud_colors=cloud_colors,
+        cloud_pixels=cloud_pixels,   # /scan/points: a decimated view
         cloud_time_s=t_scan,
         candidates_T=None if sampled is None else sampled.world_T_grasp,
         candidate_scores=None if sampled is None else sampled.scores,

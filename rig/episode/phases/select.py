@@ -44,6 +44,7 @@ def run(ctx: EpisodeContext) -> SelectResult:
     q_scan = rig.arm.q()
     if cands.candidates is None:
         w_T_g = cands.given_world_T_grasp
+        assert w_T_g is not None        # no candidates sampled: the grasp was given
         plan = planner.plan(w_T_g, q_scan)
         if plan is None:
             raise EpisodeInvalid(f"given grasp infeasible: {planner.last_failure}")

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 from rig.config import shake_rates_rad
 from rig.episode.context import EpisodeContext, EpisodeInvalid
+from rig.episode.grip import GripSample
 from rig.episode.labels import CHECK_PERIOD_S, held, object_in_tcp, object_R_in_tcp
 from rig.episode.phase import PhaseResult
 from rig.episode.record import Draws, RecordFields
@@ -35,7 +36,7 @@ class ShakeResult(PhaseResult):
     longest_contact_loss_s: float
     held_at_end: bool
     joint: str
-    moves_rad: tuple
+    moves_rad: tuple[float, ...]
     message: str
     ends_episode: bool = False
 
@@ -46,29 +47,40 @@ class ShakeResult(PhaseResult):
         return Draws(pivot_deg=round(self.pivot_deg, 3), longest_contact_loss_s=round(self.longest_contact_loss_s, 3))
 
 
+@dataclass
+class _Watch:
+    """What the stability test has seen in the grip monitor's samples so far."""
+
+    slip_m: float = 0.0                   # largest object motion relative to the tcp
+    pivot_deg: float = 0.0                # largest object rotation relative to the tcp
+    lost_since_s: float | None = None     # sim time the pads lost contact, None while held
+    longest_loss_s: float = 0.0           # longest loss of contact (sample period included)
+
+
 def run(ctx: EpisodeContext) -> ShakeResult:
     rig, p = ctx.rig, ctx.config.protocol
     sc, arm, grip = rig.scene, rig.arm, rig.gripper
     rel0 = object_in_tcp(sc)
     R0 = object_R_in_tcp(sc)
-    state = {"slip": 0.0, "pivot": 0.0, "lost_since": None, "longest_loss": 0.0}
+    state = _Watch()
 
-    def monitor(sample) -> None:
+    def monitor(sample: GripSample) -> None:
         t = sample.time_s
         if sample.held:
-            state["lost_since"] = None
+            state.lost_since_s = None
         else:
-            if state["lost_since"] is None:
-                state["lost_since"] = t
-            state["longest_loss"] = max(state["longest_loss"], t - state["lost_since"] + CHECK_PERIOD_S)
+            if state.lost_since_s is None:
+                state.lost_since_s = t
+            state.longest_loss_s = max(state.longest_loss_s, t - state.lost_since_s + CHECK_PERIOD_S)
         rel = object_in_tcp(sc) - rel0
-        state["slip"] = max(state["slip"], math.sqrt(rel.dot(rel)))     # np.linalg.norm's sum, without its checks
-        state["pivot"] = max(state["pivot"], rotation_angle_deg(R0.T @ object_R_in_tcp(sc)))
+        state.slip_m = max(state.slip_m, math.sqrt(rel.dot(rel)))     # np.linalg.norm's sum, without its checks
+        state.pivot_deg = max(state.pivot_deg, rotation_angle_deg(R0.T @ object_R_in_tcp(sc)))
 
     unsubscribe = ctx.grip.subscribe(monitor)
     try:
         speed, accel = shake_rates_rad(p)
         ang = math.radians(p.shake_angle_deg)
+        moves: tuple[float, ...]
         if p.preset == "web":
             joint, moves = "elbow_joint", (ang, -ang)
         else:
@@ -86,8 +98,8 @@ def run(ctx: EpisodeContext) -> ShakeResult:
     finally:
         unsubscribe()
     held_at_end, _ = held(grip, sc)
-    slip_mm, pivot = 1000.0 * state["slip"], state["pivot"]
-    loss = state["longest_loss"]
+    slip_mm, pivot = 1000.0 * state.slip_m, state.pivot_deg
+    loss = state.longest_loss_s
     stable = bool(held_at_end and loss <= p.contact_loss_s + 1e-9 and slip_mm <= p.slip_threshold_mm
                   and pivot <= p.pivot_threshold_deg)
     return ShakeResult(stable=stable, slip_mm=slip_mm, pivot_deg=pivot, longest_contact_loss_s=loss,
