@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import mink
 import mujoco
@@ -267,6 +268,14 @@ class Arm:
         s, ds = _trapezoid(t / T, f) if profile == "trapezoid" else _quintic(t / T)
         return JointPath(t_s=t, q_rad=q0 + np.outer(s, delta), qd_rad_s=np.outer(ds / T, delta))
 
+    @overload
+    def execute(self, path: JointPath, settle_s: float = ..., *, track_tcp: Literal[True],
+                kinematic: bool = ...) -> np.ndarray: ...
+
+    @overload
+    def execute(self, path: JointPath, settle_s: float = ..., track_tcp: Literal[False] = ...,
+                kinematic: bool = ...) -> None: ...
+
     def execute(self, path: JointPath, settle_s: float = 0.05, track_tcp: bool = False,
                 kinematic: bool = False) -> np.ndarray | None:
         """Stream a joint path to the servos, one reference per physics step, then hold its last
@@ -426,11 +435,11 @@ class Arm:
         track = self.execute(path, settle_s=0.0, track_tcp=True)
         n_settle = int(round(settle_s / self._dt))
         tcp = self.scene.tcp_site_id
-        tail = []
+        settled = []
         for _ in range(n_settle):
             self.scene.step()
-            tail.append(self.scene.data.site_xpos[tcp].copy())
-        tail = np.array(tail).reshape(-1, 3)
+            settled.append(self.scene.data.site_xpos[tcp].copy())
+        tail = np.array(settled).reshape(-1, 3)
         pts = np.vstack([track, tail]) if len(tail) else track
         return float(np.max(_distance_to_segment(pts, p0, np.asarray(world_T_tcp_target)[:3, 3])))
 
