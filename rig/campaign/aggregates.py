@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypedDict
 
 REAL = {"attempts": 1500, "success": 834, "stable": 592}     # facts §1
 HEAVY_KG = 0.6                                                # the paper's "over 600 g"
@@ -69,6 +70,13 @@ def _spearman(x: list[float], y: list[float]) -> float:
     return sxy / (sx * sy) if sx and sy else math.nan
 
 
+class _ObjectCounts(TypedDict):
+    mass_kg: float | None       # None for an object the catalogue has no mass for
+    n: int                      # valid attempts
+    success: int
+    unstable: int               # successes that failed the stability test
+
+
 def aggregates(records: list[dict], masses_kg: dict[str, float]) -> dict:
     """The figures of one campaign's journal records (``masses_kg``: object name -> mass)."""
     valid = [r for r in records if r.get("invalid") is None]
@@ -77,7 +85,7 @@ def aggregates(records: list[dict], masses_kg: dict[str, float]) -> dict:
     st = sum(1 for r in valid if r.get("stable"))
     top = [r for r in valid if r.get("pool") == "top"]
     bottom = [r for r in valid if r.get("pool") == "bottom"]
-    per = {}
+    per: dict[str, _ObjectCounts] = {}
     for name in sorted({r["object"] for r in valid}):
         rs = [r for r in valid if r["object"] == name]
         succ = [r for r in rs if r.get("success")]
@@ -90,8 +98,9 @@ def aggregates(records: list[dict], masses_kg: dict[str, float]) -> dict:
 
     heavy = [k for k, v in per.items() if (v["mass_kg"] or 0) > HEAVY_KG]
     light = [k for k, v in per.items() if (v["mass_kg"] or 0) <= HEAVY_KG]
-    with_success = [k for k, v in per.items() if v["success"] and v["mass_kg"] is not None]
-    rho = _spearman([per[k]["mass_kg"] for k in with_success],
+    masses = {k: m for k, v in per.items() if v["success"] and (m := v["mass_kg"]) is not None}
+    with_success = list(masses)
+    rho = _spearman([masses[k] for k in with_success],
                     [per[k]["unstable"] / per[k]["success"] for k in with_success])
     ranked = sorted(with_success, key=lambda k: -per[k]["unstable"] / max(per[k]["n"], 1))   # success - stable
     return {

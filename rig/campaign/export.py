@@ -152,12 +152,12 @@ def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool 
             with contextlib.suppress(OSError):
                 p.rmdir()
         raise
-    p = camp.config.protocol
+    proto = camp.config.protocol
     if missing or unlabelled:
         print(f"warning: exported the labelled attempts only; left out: {_describe(missing)} {_describe(unlabelled)}"
               .rstrip(), file=sys.stderr)
-    if len(camp.objects) != DATASET_OBJECTS or p.attempts != DATASET_ATTEMPTS:
-        print(f"note: this export holds {len(camp.objects)} object(s) x {p.attempts} attempts; the dataset's "
+    if len(camp.objects) != DATASET_OBJECTS or proto.attempts != DATASET_ATTEMPTS:
+        print(f"note: this export holds {len(camp.objects)} object(s) x {proto.attempts} attempts; the dataset's "
               f"loaders iterate objects 1..{DATASET_OBJECTS} x attempts 0..{DATASET_ATTEMPTS - 1}", file=sys.stderr)
     return n
 
@@ -178,6 +178,8 @@ def _write(directory: Path, camp: Campaign, records: list[EpisodeRecord], root: 
                 raise InputError(f"{path}: {prob}")
             # the robot's cloud, computed again from the depth image, its calibration and the record's camera pose
             scan = scan_streams(ep, path, camp.config.cloud, frame_tree=False)
+            if r.grasp_pose is None or r.robot_pose is None:
+                raise InputError(f"{path}: labelled, but the record lacks its grasp or robot pose")
             T_from_pose_dict(r.grasp_pose)  # a malformed pose fails here, not in a user's loader
             # the camera pose the robot believed (the one its cloud was computed with), as the real dataset holds
             # its calibrated transform; a record without it gives the frame tree's

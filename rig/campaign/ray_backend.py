@@ -52,6 +52,7 @@ def run_ray(streams: list[tuple[int, Path, ObjectJob]], workers: int, ray_addres
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1)
             for gen in ready:
+                assert not isinstance(gen, ray.ObjectRef)      # pending holds the streaming tasks only: generators
                 key, out, job = pending[gen]
                 try:
                     ref = next(gen)

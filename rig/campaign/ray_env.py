@@ -76,7 +76,9 @@ def dependency_versions() -> dict[str, str]:
     for r in reqs:
         if "extra" in r.partition(";")[2]:
             continue
-        name = re.match(r"[A-Za-z0-9._-]+", r.strip()).group(0)
+        m = re.match(r"[A-Za-z0-9._-]+", r.strip())
+        assert m is not None        # a requirement (PEP 508) starts with the distribution's name
+        name = m.group(0)
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:

@@ -142,6 +142,7 @@ def _journal_by_object(spec: CampaignSpec, notes: list[str]) -> dict[str, list[t
         if ln.problem is not None:
             notes.append(f"{ln.problem}: dropped")
             continue
+        assert ln.record is not None        # a line without a problem holds its record
         r = EpisodeRecord.from_json(ln.record)
         if r.object not in by_obj:
             notes.append(f"{spec.out / JOURNAL}: line {ln.lineno}: object {r.object!r} is not in this campaign: "
@@ -248,7 +249,7 @@ def _refuse_another_rig(spec: CampaignSpec, old_cfg: Config, old_camp: dict) -> 
     if not why:
         changed = digest_problems(old_camp)
         more = f" (and {len(changed) - 1} more: `collect.py check {out}` lists them)" if len(changed) > 1 else ""
-        why = changed and changed[0] + more
+        why = changed[0] + more if changed else None
         how = "restore the files it was made with, or start a new campaign"
     if why:
         raise InputError(f"--resume: {out} cannot be continued by this rig: {why}; the episodes still to "

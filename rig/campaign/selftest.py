@@ -76,6 +76,7 @@ def rerun_problems(out: Path, records: list[EpisodeRecord], record: EpisodeRecor
         new, data = stream.attempt(attempt, protocol.success_ratio(earlier), None)
     finally:
         stream.close()
+    assert data is not None         # no campaign directory given: the episode file comes back as bytes
     problems = []
     old = mcap_path(out, name, attempt).read_bytes()
     if data != old:
@@ -98,7 +99,7 @@ def run_selftest(objects: str = DEFAULT_OBJECTS, attempts: int = DEFAULT_ATTEMPT
     without it the campaign goes into a temporary directory, removed at the end. InputError on bad input,
     before anything is written."""
     keep = out is not None
-    where = Path(out) if keep else Path(tempfile.mkdtemp(prefix="rig-selftest-")) / "campaign"
+    where = Path(out) if out is not None else Path(tempfile.mkdtemp(prefix="rig-selftest-")) / "campaign"
     try:
         spec = CampaignSpec.from_args(objects=objects, attempts=attempts, upright=upright, seed=seed,
                                       config_path=config_path, out=where)
