@@ -44,7 +44,7 @@ import mujoco
 import numpy as np
 
 from rig.campaign import protocol
-from rig.campaign.journal import read_journal
+from rig.campaign.journal import read_journal, wall_times_s
 from rig.campaign.runner import run_campaign
 from rig.campaign.scaling import format_scaling, measure_scaling
 from rig.campaign.spec import CampaignSpec
@@ -245,7 +245,7 @@ def _campaign(objects: str, attempts: int, upright: int, workers: int) -> dict[s
         recs = read_journal(Path(td) / "c")
         n = s["total"]["attempts"]
         return {"episodes": n, "wall_s": wall, "episodes_per_s": n / wall, "workers_start": start,
-                "episode_wall_s_mean": sum(r.wall_time_s for r in recs) / max(n, 1),
+                "episode_wall_s_mean": sum(wall_times_s(recs, Path(td) / "c")) / max(n, 1),
                 "bytes_per_episode": sum(p.stat().st_size for p in (Path(td) / "c" / "episodes").rglob("*.mcap"))
                 / max(n, 1)}
 

@@ -171,3 +171,17 @@ def test_a_record_read_from_a_line_gives_that_line_back_even_with_keys_it_lacks(
     rec = EpisodeRecord.from_json(older)
     assert rec.camera_pose is None and rec.to_json() == older
     assert EpisodeRecord.from_json(line).to_json() == line
+
+
+def test_the_journal_wall_times_are_read_and_a_line_without_one_is_named(can_runner, tmp_path):
+    from rig.campaign.journal import JournalAppender, read_journal, wall_times_s
+    from rig.errors import InputError
+
+    line = can_runner.run(attempt=0, placement="upright", scan_index=0, seed=3, success_ratio_before=0.0)
+    with JournalAppender(tmp_path) as j:
+        j.append(line)
+        j.append({**line, "episode_id": "diced_tomatoes_can/001", "attempt": 1, "wall_time_s": None})
+    first, second = read_journal(tmp_path)
+    assert wall_times_s([first], tmp_path) == [line["wall_time_s"]] and line["wall_time_s"] > 0.0
+    with pytest.raises(InputError, match="diced_tomatoes_can/001 has no wall_time_s"):
+        wall_times_s([first, second], tmp_path)

@@ -151,6 +151,17 @@ def read_journal(directory: Path) -> list[EpisodeRecord]:
     return out
 
 
+def wall_times_s(records: list[EpisodeRecord], where: Path) -> list[float]:
+    """The records' measured ``wall_time_s`` (every line this rig writes has one); InputError naming the first
+    record without one (``where``: the journal's campaign directory)."""
+    out = []
+    for r in records:
+        if r.wall_time_s is None:
+            raise InputError(f"{Path(where) / JOURNAL}: episode {r.episode_id} has no wall_time_s")
+        out.append(r.wall_time_s)
+    return out
+
+
 def mcap_path(directory: Path, object_name: str, attempt: int) -> Path:
     return Path(directory) / "episodes" / object_name / f"{attempt:03d}.mcap"
 

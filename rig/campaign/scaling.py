@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from rig.campaign.check import comparable
-from rig.campaign.journal import JOURNAL, mcap_path, read_journal
+from rig.campaign.journal import JOURNAL, mcap_path, read_journal, wall_times_s
 from rig.campaign.ray_env import connect_ray
 from rig.campaign.runner import run_campaign, run_campaigns
 from rig.campaign.spec import CampaignSpec, campaign_specs, parse_seeds, seed_dir
@@ -114,7 +114,7 @@ def measure_scaling(workers: Sequence[int] = DEFAULT_WORKERS, seeds: Sequence[in
     points: list[dict[str, Any]] = []
     for n in dict.fromkeys(counts):
         w = walls["ray", n]
-        p = {"workers": n, "wall_s": min(w), "walls_s": w, "episodes_per_s": episodes / min(w)}
+        p: dict[str, Any] = {"workers": n, "wall_s": min(w), "walls_s": w, "episodes_per_s": episodes / min(w)}
         if local:
             lw = walls["local", n]
             p.update(local_wall_s=min(lw), local_walls_s=lw, local_episodes_per_s=episodes / min(lw))
@@ -166,7 +166,7 @@ def campaign_footprint(directory: str | Path) -> dict[str, Any]:
     journal = (d / JOURNAL).stat().st_size
     return {"episodes": len(recs), "tries": len(recs) + sum(len(r.retries or []) for r in recs),
             "mcap_bytes_per_episode": mcap / len(recs), "journal_bytes_per_episode": journal / len(recs),
-            "episode_wall_s_mean": sum(r.wall_time_s for r in recs) / len(recs)}
+            "episode_wall_s_mean": sum(wall_times_s(recs, d)) / len(recs)}
 
 
 def measure_episode_cost(objects: str = "all", attempts: int = 75, workers: int = 2, seed: int = 0,
