@@ -86,7 +86,7 @@ class Samples:
     attempt: np.ndarray
     n_distinct: np.ndarray
     object_names: dict[int, str]
-    source: dict[str, str]
+    source: dict[str, Any]        # JSON values: kind, path, digest (and a run's campaign names)
     dropped: list[tuple[int, int, str]] = field(default_factory=list)
 
     def __len__(self) -> int:
@@ -300,6 +300,8 @@ def _load_campaign(d: Path, n_points: int, seed: int, progress: Progress) -> Sam
             oid, attempt = int(r.object_id), int(r.attempt)
             names[oid] = str(r.object)
             gp = r.grasp_pose
+            if gp is None:
+                raise InputError(f"{where}: labelled, but the record has no grasp_pose")
             pos = np.asarray(gp["position"], np.float64)
             if pos.shape != (3,) or not np.isfinite(pos).all():
                 raise InputError(f"{where}: grasp position {gp['position']!r} is not 3 finite numbers")
@@ -501,7 +503,8 @@ def load_samples(directory: str | Path, n_points: int = 1024, seed: int = 0, cac
             cache.parent.mkdir(parents=True, exist_ok=True)
             with atomic_path(cache) as tmp:
                 with open(tmp, "wb") as fh:
-                    np.savez(fh, **s.to_npz_dict())
+                    # numeric arrays only (no pickling); allow_pickle named, the stub types the arrays as **kwds
+                    np.savez(fh, allow_pickle=False, **s.to_npz_dict())
         except OSError as e:
             raise InputError(f"{cache}: cannot write the sample cache ({e.strerror})") from None
     return s
