@@ -1,7 +1,11 @@
 """Stop signals as Ctrl-C: SIGINT, SIGTERM (what ``timeout``, batch schedulers and Ray send) and SIGHUP (a closed
 terminal) raise :class:`Interrupted`, a ``KeyboardInterrupt``, so every command stops the same way: temporary
 files removed by the atomic writers (:mod:`rig.atomic`), worker processes ended, exit 1 with
-``error: interrupted by SIGTERM`` (the command line, :mod:`rig.cli`)."""
+``error: interrupted by SIGTERM`` (the command line, :mod:`rig.cli`).
+
+What must be done when a command's work is done (the live view's servers stopped, :mod:`rig.io.live`) is done
+at the end of the outermost block, before its handlers are restored (:func:`at_command_end`): a stop signal
+then still takes the command's path, where at interpreter exit it would end the process without a word."""
 
 from __future__ import annotations
 
@@ -9,11 +13,11 @@ import contextlib
 import os
 import signal
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 from rig.errors import Interrupted
 
-__all__ = ["STOP_SIGNALS", "Interrupted", "stop_on_signals"]
+__all__ = ["STOP_SIGNALS", "Interrupted", "at_command_end", "stop_on_signals"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -24,6 +28,34 @@ last_signal: str | None = None
 
 #: The handlers each active :func:`stop_on_signals` block replaced, outermost first (in the process that entered them).
 _replaced: list[dict[int, object]] = []
+#: What the outermost active block runs as it ends (:func:`at_command_end`), in order of registration.
+_at_end: list[Callable[[], None]] = []
+
+
+def at_command_end(fn: Callable[[], None]) -> bool:
+    """Run ``fn`` when the outermost :func:`stop_on_signals` block of this process ends (however it ends), with
+    the block's handlers still in place: a stop signal during ``fn`` raises :class:`Interrupted` there, and the
+    command reports it as any other. Whether a block is active (if not, ``fn`` is not kept: the caller's own
+    fallback, e.g. ``atexit``, applies). ``fn`` is kept once however often it is given."""
+    if not _replaced:
+        return False
+    if fn not in _at_end:
+        _at_end.append(fn)
+    return True
+
+
+def _run_at_end() -> None:
+    """The outermost block ends: everything :func:`at_command_end` was given, each even if one before raised
+    (the first exception is raised after the rest have run)."""
+    error: BaseException | None = None
+    while _at_end:
+        fn = _at_end.pop(0)
+        try:
+            fn()
+        except BaseException as e:
+            error = error or e
+    if error is not None:
+        raise error
 
 
 def _restore_in_child() -> None:
@@ -34,6 +66,7 @@ def _restore_in_child() -> None:
         for sig, h in old.items():
             before.setdefault(sig, h)
     _replaced.clear()
+    _at_end.clear()                  # the parent's to run, not the child's
     for sig, h in before.items():
         with contextlib.suppress(ValueError, OSError, TypeError):
             signal.signal(sig, h if h is not None else signal.SIG_DFL)
@@ -77,6 +110,10 @@ def stop_on_signals() -> Iterator[None]:
     try:
         yield
     finally:
-        _replaced[:] = [o for o in _replaced if o is not old]
-        for sig, h in old.items():
-            signal.signal(sig, h)
+        try:
+            if _replaced and _replaced[0] is old:
+                _run_at_end()
+        finally:
+            _replaced[:] = [o for o in _replaced if o is not old]
+            for sig, h in old.items():
+                signal.signal(sig, h)

@@ -46,20 +46,34 @@ gets, while the file is written as before. Nothing here runs unless the live vie
   the images and the record.
 - **Address.** 127.0.0.1 unless another host is named; the stream is unauthenticated and unencrypted, so the
   command line warns when the address is not a loopback one.
+- **Clients cannot hold the command.** Nothing the rig does waits on a client: sending never blocks (the SDK
+  queues at most 1024 messages per client and drops the oldest of a client that does not read), the wait for
+  a first viewer is bounded (``wait_s``), and so is the stop. The SDK's own ``stop()`` waits for every
+  connection's task, and it puts no time limit on a WebSocket handshake: one idle TCP connection (or a client
+  that never reads, or one that sent half a request) kept it, and the command, waiting for ever. So
+  :meth:`LiveServer.close` runs ``stop()`` in a thread and gives the connections :data:`CLOSE_GRACE_S` to
+  close; the connections still open then are shut down (``shutdown(2)`` on their sockets: their tasks end at
+  once), and a stop still not done :data:`CLOSE_GRACE_S` later is left behind with one line on stderr (the
+  process exits all the same). The servers stop at the end of the command, while a stop signal still takes the
+  command's path (:func:`rig.signals.at_command_end`): SIGTERM during the stop ends it with the usual line.
 """
 
 from __future__ import annotations
 
 import atexit
+import contextlib
 import ipaddress
 import math
+import os
 import socket
+import stat
 import sys
 import threading
 import time
 from dataclasses import dataclass, replace
 
-from rig.errors import InputError
+from rig import signals
+from rig.errors import InputError, say
 from rig.io.mcap_writer import channel_schemas, forget_channel
 from rig.io.topics import TOPIC_PHASE, TOPIC_TF, TOPICS
 
@@ -77,6 +91,9 @@ READVERTISED = frozenset(TOPICS) - NOT_LATCHED
 #: Each session's clock starts this long before its episode's first message (module docstring, "Rates").
 LEAD_IN_NS = 1_000_000_000
 _LINGER_S = 0.3          # time given to the server to send what is queued before it stops
+#: How long a stopping server waits for its connections to close before it shuts them down, s (and again for
+#: its stop to end after that); a viewer closes at once (module docstring, "Clients cannot hold the command").
+CLOSE_GRACE_S = 3.0
 _SETTLE_S = 0.5          # after a viewer's first subscription, time for its other panels to subscribe
 
 
@@ -240,13 +257,54 @@ class LiveServer:
         self._subscribed.set()
 
     def close(self) -> None:
-        """Stop serving (after a moment for what is queued to go out); idempotent."""
-        if self._server.port:
-            if self._subscribed.is_set():
-                time.sleep(_LINGER_S)
-            self._server.stop()
+        """Stop serving (after a moment for what is queued to go out), within about 2 x :data:`CLOSE_GRACE_S`
+        whatever the clients do; idempotent. A stop signal meanwhile raises as anywhere else, and the
+        connections are shut down all the same."""
+        port = self._server.port
+        if port:
+            stopper = threading.Thread(target=self._server.stop, name=f"live-stop-{port}", daemon=True)
+            try:
+                if self._subscribed.is_set():
+                    time.sleep(_LINGER_S)
+                stopper.start()
+                stopper.join(CLOSE_GRACE_S)
+            finally:
+                if stopper.is_alive():          # a client holds the stop (or a signal came): end its connection
+                    shut = shut_down_connections(port)
+                    stopper.join(CLOSE_GRACE_S)
+                    if stopper.is_alive():
+                        say(f"live: {self.options.url()}: the server did not stop ({shut} connection(s) shut "
+                            f"down); leaving it")
         for ch in self._channels.values():
             forget_channel(ch)
+
+
+def shut_down_connections(port: int) -> int:
+    """Shut down (``shutdown(2)``, both ways; the descriptor stays its owner's) every TCP connection of this
+    process whose local port is ``port``: the accepted connections of a server listening there. The tasks of
+    the SDK's server reading or writing them then end at once. Returns how many there were."""
+    shut = 0
+    for fd in _open_fds():
+        with contextlib.suppress(OSError):
+            if not stat.S_ISSOCK(os.fstat(fd).st_mode):
+                continue
+            sock = socket.socket(fileno=fd)
+            try:
+                if sock.family in (socket.AF_INET, socket.AF_INET6) and sock.getsockname()[1] == port:
+                    sock.getpeername()          # connected (OSError for the listening socket)
+                    sock.shutdown(socket.SHUT_RDWR)
+                    shut += 1
+            finally:
+                sock.detach()                   # not closed: the server closes its own descriptor
+    return shut
+
+
+def _open_fds() -> list[int]:
+    """This process's open file descriptors (``/proc/self/fd`` on Linux, else every number below the limit)."""
+    try:
+        return sorted(int(n) for n in os.listdir("/proc/self/fd") if n.isdigit())
+    except OSError:
+        return list(range(3, os.sysconf("SC_OPEN_MAX")))
 
 
 _SERVERS: dict[tuple[str, int], LiveServer] = {}
@@ -255,7 +313,8 @@ _SERVERS: dict[tuple[str, int], LiveServer] = {}
 def serve(options: LiveOptions) -> LiveServer:
     """This process's server for ``options`` (started on first use and kept for every later episode, so that a
     viewer stays connected from one object to the next); on start it says where it serves (stderr) and waits up
-    to ``options.wait_s`` for a viewer. Stopped at exit."""
+    to ``options.wait_s`` for a viewer. Stopped at the end of the command (:func:`rig.signals.at_command_end`),
+    else at exit."""
     key = (options.host, options.port)
     server = _SERVERS.get(key)
     if server is not None:
@@ -265,6 +324,7 @@ def serve(options: LiveOptions) -> LiveServer:
         _SERVERS[key] = server
         print(f"live: serving {options.url()} for {VIEWERS}", file=sys.stderr, flush=True)
         if len(_SERVERS) == 1:
+            signals.at_command_end(close_all)
             atexit.register(close_all)
         server.wait_for_viewer(options.wait_s)
     return server
