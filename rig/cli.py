@@ -431,8 +431,9 @@ def main(argv: list[str] | None = None) -> int:
         what = _ENVIRONMENT_ERRNOS.get(e.errno) or (e.strerror or f"{type(e).__name__}: {e}")
         say(f"error: {what}{where}{_hint(e)}")
         return 1
-    except Exception as e:  # anything else: exit 1, with the traceback for a bug report
-        traceback.print_exc()
+    except Exception as e:  # anything else: exit 1, with the traceback for a bug report (or in the log it names)
+        if getattr(e, "log_file", None) is None:
+            traceback.print_exc()
         say(f"error: {type(e).__name__}: {e}{_hint(e)}")
         return 1
 

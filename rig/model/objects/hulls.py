@@ -2,7 +2,9 @@
 
 - :class:`HullSettings`: every CoACD parameter the rig sets, and the weld radius;
 - :func:`convex_decomposition` runs CoACD (seeded: deterministic) and re-hulls each piece
-  (:func:`weld_hull`) so it is exactly convex;
+  (:func:`weld_hull`) so it is exactly convex; :func:`convex_decomposition_in_child` does the same in a child
+  process, so that a long decomposition (CoACD's C++ does not return to Python for minutes on a large mesh,
+  and a signal waits for it) can be interrupted, with a progress line now and then;
 - :func:`hull_fit_mm` measures how far the hulls stand out of the visual surface (and how much of the
   surface they miss).
 
@@ -11,6 +13,11 @@ Vertices in the object frame, metres, except where a name says ``_mm``.
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import threading
+import time
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,6 +116,52 @@ def convex_decomposition(vertices: np.ndarray, faces: np.ndarray,
         hulls = [(np.asarray(h.vertices, float), np.asarray(h.faces, np.int32))]
     hulls.sort(key=lambda vf: (round(float(vf[0][:, 2].mean()), 6), round(float(vf[0][:, 0].mean()), 6)))
     return hulls
+
+
+def convex_decomposition_in_child(vertices: np.ndarray, faces: np.ndarray, settings: HullSettings = HullSettings(),
+                                  progress: Callable[[float], None] | None = None,
+                                  every_s: float = 30.0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`convex_decomposition` in a child process (forked where this process has one thread, else spawned):
+    the same hulls, and this process stays free to take a stop signal, which ends the child at once.
+    ``progress(elapsed_s)`` is called every ``every_s`` seconds while the child works. A child that fails or
+    dies raises RuntimeError (with its traceback)."""
+    method = "fork" if "fork" in mp.get_all_start_methods() and threading.active_count() == 1 else "spawn"
+    ctx = mp.get_context(method)
+    reader, writer = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_decompose_in_child, name="coacd", daemon=True,
+                        args=(writer, np.asarray(vertices, float), np.asarray(faces, np.int32), settings))
+    child.start()
+    writer.close()
+    t0 = time.monotonic()
+    reported = 0
+    try:
+        while not reader.poll(0.5):
+            if not child.is_alive() and not reader.poll(0):
+                raise RuntimeError(f"the convex decomposition's process ended without a result "
+                                   f"(exit code {child.exitcode})")
+            elapsed = time.monotonic() - t0
+            if progress is not None and elapsed >= (reported + 1) * every_s:
+                reported += 1
+                progress(elapsed)
+        kind, value = reader.recv()
+    finally:
+        if child.is_alive():
+            child.kill()
+        child.join(timeout=10)
+        reader.close()
+    if kind != "hulls":
+        raise RuntimeError(f"the convex decomposition failed:\n{value}")
+    return value
+
+
+def _decompose_in_child(writer, vertices: np.ndarray, faces: np.ndarray, settings: HullSettings) -> None:
+    """The child of :func:`convex_decomposition_in_child`: the hulls, or the traceback, sent back."""
+    try:
+        writer.send(("hulls", convex_decomposition(vertices, faces, settings)))
+    except Exception:
+        writer.send(("error", traceback.format_exc()))
+    finally:
+        writer.close()
 
 
 def hull_fit_mm(hulls, vertices: np.ndarray, faces: np.ndarray, n_samples: int = 2000,

@@ -4,12 +4,24 @@ A ``.ply``, ``.obj`` or ``.stl`` file (a scan of a real product, say) is scaled,
 object frame (:mod:`rig.model.objects.meshio`), decomposed into convex hulls like a generated object
 (:data:`rig.model.objects.build.IMPORTED_HULLS`), written as ``objects/<name>/`` and listed in
 ``objects/imported.toml``. Lengths in metres.
+
+- **Face limit.** A mesh of more than :data:`MAX_IMPORT_FACES` triangles is refused with one line naming the
+  limit, before it is read where the file's header gives the count (PLY, binary STL), else right after reading:
+  a 1.3-million-face scan took minutes in the repair and the decomposition for nothing the simulation can use
+  (the catalogue's objects have 1,000 to 6,000 faces). Decimate it first (e.g. MeshLab's "Quadric Edge
+  Collapse Decimation", or Blender's Decimate modifier) to 50,000 faces or fewer.
+- **Progress and signals.** Each long step says so on stderr (reading, repairing, the decomposition, every 30 s
+  while it runs). CoACD runs in a child process (:func:`rig.model.objects.hulls.convex_decomposition_in_child`),
+  so SIGINT, SIGTERM and SIGHUP end the import at once as they end every command (exit 1, ``error: interrupted
+  by SIGTERM``); nothing is written before the end.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import re
+import struct
 import time
 import tomllib
 from dataclasses import asdict
@@ -20,7 +32,7 @@ import trimesh
 
 import rig.model.objects.meshio as meshio
 from rig.atomic import atomic_write
-from rig.errors import InputError
+from rig.errors import InputError, say
 from rig.model.objects.build import IMPORTED_HULLS, object_files
 from rig.model.objects.catalog import (
     DEFAULT_FRICTION,
@@ -34,13 +46,44 @@ from rig.model.objects.catalog import (
     read_toml,
 )
 from rig.model.objects.folder import META_FILE, write_folder
-from rig.model.objects.hulls import convex_decomposition
+from rig.model.objects.hulls import convex_decomposition_in_child
 from rig.model.objects.load import clear_cache
 
 # An imported object taller than this is refused: almost surely a millimetre file read as metres.
 MAX_HEIGHT_M = 1.5
 # ... and one smaller than this (a metre file scaled by 0.001, or a speck).
 MIN_HEIGHT_M = 0.005
+#: The most triangles an imported mesh may have (module docstring).
+MAX_IMPORT_FACES = 100_000
+
+
+def header_face_count(path: Path) -> int | None:
+    """The face count a mesh file declares before its data: a PLY's ``element face N``, a binary STL's
+    triangle count (when the file's size agrees with it); None when the header does not say (OBJ, ASCII STL)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4096)
+            size = f.seek(0, 2)
+    except OSError:
+        return None
+    suffix = path.suffix.lower()
+    if suffix == ".ply" and head.startswith(b"ply"):
+        m = re.search(rb"^element\s+face\s+(\d+)\s*$", head.split(b"end_header", 1)[0], re.MULTILINE)
+        return int(m.group(1)) if m else None
+    if suffix == ".stl" and len(head) >= 84:
+        (n,) = struct.unpack_from("<I", head, 80)
+        return n if size == 84 + 50 * n else None
+    return None
+
+
+def _check_face_count(n: int | None, path) -> None:
+    if n is not None and n > MAX_IMPORT_FACES:
+        raise InputError(f"{path}: {n:,} faces, over the import limit of {MAX_IMPORT_FACES:,}: decimate the mesh "
+                         f"first (e.g. MeshLab's Quadric Edge Collapse Decimation) to 50,000 faces or fewer")
+
+
+def _progress(text: str) -> None:
+    say(f"objects import: {text}")
 
 
 def _toml_value(v) -> str:
@@ -100,8 +143,12 @@ def import_mesh(path, name, mass_kg, scale=1.0, force=False, objects_dir=None, m
     existing = {e["name"]: e for e in entries}
     if (name in existing or (d / name).exists()) and not force:
         raise InputError(f"object {name!r} already exists (use --force to replace it)")
+    _check_face_count(header_face_count(Path(path)), path)
+    _progress(f"reading {path}")
     raw = meshio.read_mesh_file(path)
+    _check_face_count(len(raw.faces), path)
     raw = trimesh.Trimesh(np.asarray(raw.vertices) * s, raw.faces, process=False)
+    _progress(f"{len(raw.faces):,} faces; repairing")
     mesh, report = meshio.repair_mesh(raw, label=str(path))
     height = float(mesh.bounds[1][2] - mesh.bounds[0][2])
     if height > MAX_HEIGHT_M:
@@ -119,7 +166,10 @@ def import_mesh(path, name, mass_kg, scale=1.0, force=False, objects_dir=None, m
     else:
         obj_id = max([e["id"] for e in entries] + [20]) + 1     # above the dataset's 20 ids (facts §2)
         prev = {}
-    hulls = convex_decomposition(V, F, IMPORTED_HULLS)
+    _progress(f"decomposing {len(F):,} faces into convex hulls (CoACD)")
+    hulls = convex_decomposition_in_child(
+        V, F, IMPORTED_HULLS, progress=lambda t: _progress(f"still decomposing ({t:.0f} s)"))
+    _progress(f"{len(hulls)} hulls; writing {name}")
     colors = prev.get("colors", {"body": list(DEFAULT_RGB)})
     friction = prev.get("friction", list(DEFAULT_FRICTION))
     if material is None:     # a replaced catalogue object keeps its material, like its colours and friction
