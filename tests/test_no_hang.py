@@ -235,18 +235,21 @@ def _copy_of_the_rig(tmp_path: Path) -> Path:
     return copy
 
 
-def test_a_fault_in_a_worker_stops_the_run_with_its_traceback_in_a_log(reference, tmp_path):
+@pytest.mark.parametrize("workers", [2, 1])
+def test_a_fault_in_a_worker_stops_the_run_with_its_traceback_in_a_log(reference, tmp_path, workers):
     """An exception that is not the rig's "attempt cannot be run" (here: salt's hulls file cut in half, read
     only by the worker that builds salt's model) stops the run with exit 1: one line naming the object, the
     attempt, the log and the resume command; the traceback in the log; nothing retried as invalid. Resume,
-    once the file is whole again, completes the campaign as an undisturbed run."""
+    once the file is whole again, completes the campaign as an undisturbed run. The same with one worker (the
+    command's own process)."""
     copy = _copy_of_the_rig(tmp_path)
     hulls = copy / "objects" / "salt" / "hulls.npz"
     whole = hulls.read_bytes()
     hulls.write_bytes(whole[: len(whole) // 2])
     d = tmp_path / "fault"
     env = dict(os.environ, PYTHONPATH=str(copy))
-    cmd = [sys.executable, str(copy / "collect.py"), "run", *ARGS, "--workers", "2", "--no-progress", "--out", str(d)]
+    cmd = [sys.executable, str(copy / "collect.py"), "run", *ARGS, "--workers", str(workers), "--no-progress",
+           "--out", str(d)]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=HANG_S, cwd=copy, env=env)
     assert r.returncode == 1, r.stderr[-3000:]
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr[-3000:]

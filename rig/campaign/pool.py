@@ -30,16 +30,15 @@ import signal
 import time
 import traceback
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
 
 from threadpoolctl import threadpool_limits
 
-from rig.atomic import atomic_write, is_temporary
+from rig.atomic import is_temporary
 from rig.campaign import protocol
 from rig.campaign.journal import mcap_path
-from rig.campaign.stream import ObjectJob, StreamRunner
+from rig.campaign.stream import ObjectJob, StreamRunner, WorkerFailed, write_error_log
 from rig.errors import InputError, Interrupted, say
 from rig.io.live import LiveOptions
 from rig.workers import WORKER_ENV, worker_start_method
@@ -78,29 +77,6 @@ def _stall_override() -> float | None:
     if not value > 0 or value == float("inf"):
         raise InputError(f"{STALL_ENV}={text}: expected a number of seconds > 0")
     return value
-
-
-class WorkerFailed(RuntimeError):
-    """A campaign worker failed (an exception escaped an attempt, or it died); the message is one line, the
-    details are in ``log_file`` (the command line prints no traceback of its own for it)."""
-
-    def __init__(self, message: str, log_file: Path):
-        super().__init__(message)
-        self.log_file = log_file
-
-
-def write_error_log(campaign_dir: Path, text: str) -> Path:
-    """``text`` in a new ``campaign_dir/logs/error-<UTC time>.log`` (``-2``, ``-3`` ... when that name is
-    taken); its path."""
-    logs = Path(campaign_dir) / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    path, k = logs / f"error-{stamp}.log", 1
-    while path.exists():
-        k += 1
-        path = logs / f"error-{stamp}-{k}.log"
-    atomic_write(path, text)
-    return path
 
 
 def _available_mb() -> float | None:
@@ -394,7 +370,7 @@ class _PoolRun:
                 w.conn.send(None)
         deadline = time.monotonic() + grace_s
         while not all(w.done or not w.proc.is_alive() for w in self.pool.workers) and time.monotonic() < deadline:
-            conns = [w.conn for w in self.pool.workers if not w.done]
+            conns = [w.conn for w in self.pool.workers if not w.done and w.proc.is_alive()]
             for ready in wait(conns, timeout=max(0.01, deadline - time.monotonic())):
                 w = next(w for w in self.pool.workers if w.conn is ready)
                 with contextlib.suppress(EOFError, OSError):

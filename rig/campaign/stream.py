@@ -9,23 +9,72 @@ pool (:mod:`rig.campaign.pool`) and the Ray backend (:mod:`rig.campaign.ray_back
 
 from __future__ import annotations
 
+import contextlib
 import tempfile
+import traceback
 from collections.abc import Iterator
 from dataclasses import dataclass
+from datetime import UTC, datetime
 from pathlib import Path
 
+from rig.atomic import atomic_write
 from rig.campaign import protocol
 from rig.campaign.journal import mcap_path
 from rig.config import Config, config_from_toml
 from rig.episode.context import EpisodeContext, EpisodeSpec
 from rig.episode.runner import EpisodeRunner
 from rig.episode.scan_poses import remember_scan_poses
+from rig.errors import InputError
 from rig.io.episode_file import write_episode_file
 from rig.io.episode_record import jsonable
 from rig.io.live import LiveOptions
 from rig.io.live_episode import live_view
 
-__all__ = ["ObjectJob", "StreamRunner", "run_attempt", "run_object_job"]
+__all__ = ["ObjectJob", "StreamRunner", "WorkerFailed", "failures_logged", "run_attempt", "run_object_job",
+           "write_error_log"]
+
+
+class WorkerFailed(RuntimeError):
+    """A campaign's attempt failed on a bug (an exception that is not bad input, a machine error or an
+    :class:`rig.errors.AttemptError`), or its worker died; the message is one line, the details are in
+    ``log_file`` (the command line prints no traceback of its own for it)."""
+
+    def __init__(self, message: str, log_file: Path):
+        super().__init__(message)
+        self.log_file = log_file
+
+
+def write_error_log(campaign_dir: Path, text: str) -> Path:
+    """``text`` in a new ``campaign_dir/logs/error-<UTC time>.log`` (``-2``, ``-3`` ... when that name is
+    taken); its path."""
+    logs = Path(campaign_dir) / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
+    path, k = logs / f"error-{stamp}.log", 1
+    while path.exists():
+        k += 1
+        path = logs / f"error-{stamp}-{k}.log"
+    atomic_write(path, text)
+    return path
+
+
+@contextlib.contextmanager
+def failures_logged(campaign_dir: Path | None, where: str) -> Iterator[None]:
+    """In the command's own process (one worker): an exception other than bad input or a machine error that
+    escapes the block (a bug) becomes :class:`WorkerFailed`, its traceback in the campaign's log; ``where``
+    names the attempt. Without ``campaign_dir`` (a Ray task) it goes on as it is."""
+    try:
+        yield
+    except (InputError, OSError):
+        raise
+    except Exception as e:
+        if campaign_dir is None:
+            raise
+        log = write_error_log(campaign_dir, f"the campaign failed on {where}\n\n{traceback.format_exc()}")
+        first = (str(e).splitlines() or [""])[0]
+        raise WorkerFailed(f"the campaign failed on {where}: {type(e).__name__}: {first}; traceback in {log}",
+                           log) from e
+
 
 @dataclass(frozen=True)
 class ObjectJob:
@@ -54,11 +103,13 @@ def run_object_job(job: ObjectJob, mcap_dir: Path | None, live: LiveOptions | No
     the bytes come back to the caller (Ray workers on other machines). ``live``
     (:class:`rig.io.live.LiveOptions`): serve the episodes live as they are simulated.
     """
-    stream = StreamRunner(job, live)
+    with failures_logged(mcap_dir, f"{job.object_name} attempt {job.start_attempt}"):
+        stream = StreamRunner(job, live)
     history = job.earlier_outcomes()
     try:
         for attempt in range(job.start_attempt, job.attempts):
-            record, data = stream.attempt(attempt, protocol.success_ratio(history), mcap_dir)
+            with failures_logged(mcap_dir, f"{job.object_name} attempt {attempt}"):
+                record, data = stream.attempt(attempt, protocol.success_ratio(history), mcap_dir)
             history.append(record)
             yield record, data
     finally:

@@ -308,6 +308,7 @@ def _open_fds() -> list[int]:
 
 
 _SERVERS: dict[tuple[str, int], LiveServer] = {}
+_AT_EXIT: list = []          # close_all, once registered with atexit (the fallback outside a command)
 
 
 def serve(options: LiveOptions) -> LiveServer:
@@ -325,7 +326,8 @@ def serve(options: LiveOptions) -> LiveServer:
         print(f"live: serving {options.url()} for {VIEWERS}", file=sys.stderr, flush=True)
         if len(_SERVERS) == 1:
             signals.at_command_end(close_all)
-            atexit.register(close_all)
+            if not _AT_EXIT:
+                _AT_EXIT.append(atexit.register(close_all))
         server.wait_for_viewer(options.wait_s)
     return server
 

@@ -13,7 +13,10 @@ Vertices in the object frame, metres, except where a name says ``_mm``.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
+import os
+import signal
 import threading
 import time
 import traceback
@@ -129,7 +132,8 @@ def convex_decomposition_in_child(vertices: np.ndarray, faces: np.ndarray, setti
     ctx = mp.get_context(method)
     reader, writer = ctx.Pipe(duplex=False)
     child = ctx.Process(target=_decompose_in_child, name="coacd", daemon=True,
-                        args=(writer, np.asarray(vertices, float), np.asarray(faces, np.int32), settings))
+                        args=(writer, os.getpid(), np.asarray(vertices, float), np.asarray(faces, np.int32),
+                              settings))
     child.start()
     writer.close()
     t0 = time.monotonic()
@@ -154,8 +158,16 @@ def convex_decomposition_in_child(vertices: np.ndarray, faces: np.ndarray, setti
     return value
 
 
-def _decompose_in_child(writer, vertices: np.ndarray, faces: np.ndarray, settings: HullSettings) -> None:
-    """The child of :func:`convex_decomposition_in_child`: the hulls, or the traceback, sent back."""
+def _decompose_in_child(writer, parent_pid: int, vertices: np.ndarray, faces: np.ndarray,
+                        settings: HullSettings) -> None:
+    """The child of :func:`convex_decomposition_in_child`: the hulls, or the traceback, sent back. It ends
+    with its parent, even a parent killed with kill -9 (Linux: ``PR_SET_PDEATHSIG``)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))     # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        return
     try:
         writer.send(("hulls", convex_decomposition(vertices, faces, settings)))
     except Exception:
