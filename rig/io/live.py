@@ -266,15 +266,17 @@ class LiveServer:
             try:
                 if self._subscribed.is_set():
                     time.sleep(_LINGER_S)
-                stopper.start()
-                stopper.join(CLOSE_GRACE_S)
             finally:
-                if stopper.is_alive():          # a client holds the stop (or a signal came): end its connection
-                    shut = shut_down_connections(port)
+                stopper.start()                 # (a stop signal in the linger: stopped all the same)
+                try:
                     stopper.join(CLOSE_GRACE_S)
-                    if stopper.is_alive():
-                        say(f"live: {self.options.url()}: the server did not stop ({shut} connection(s) shut "
-                            f"down); leaving it")
+                finally:
+                    if stopper.is_alive():      # a client holds the stop (or a signal came): end its connection
+                        shut = shut_down_connections(port)
+                        stopper.join(CLOSE_GRACE_S)
+                        if stopper.is_alive():
+                            say(f"live: {self.options.url()}: the server did not stop ({shut} connection(s) "
+                                f"shut down); leaving it")
         for ch in self._channels.values():
             forget_channel(ch)
 
