@@ -17,7 +17,6 @@ import ctypes
 import multiprocessing as mp
 import os
 import signal
-import threading
 import time
 import traceback
 from collections.abc import Callable
@@ -124,12 +123,12 @@ def convex_decomposition(vertices: np.ndarray, faces: np.ndarray,
 def convex_decomposition_in_child(vertices: np.ndarray, faces: np.ndarray, settings: HullSettings = HullSettings(),
                                   progress: Callable[[float], None] | None = None,
                                   every_s: float = 30.0) -> list[tuple[np.ndarray, np.ndarray]]:
-    """:func:`convex_decomposition` in a child process (forked where this process has one thread, else spawned):
-    the same hulls, and this process stays free to take a stop signal, which ends the child at once.
-    ``progress(elapsed_s)`` is called every ``every_s`` seconds while the child works. A child that fails or
-    dies raises RuntimeError (with its traceback)."""
-    method = "fork" if "fork" in mp.get_all_start_methods() and threading.active_count() == 1 else "spawn"
-    ctx = mp.get_context(method)
+    """:func:`convex_decomposition` in a child process (spawned, a fresh interpreter): the same hulls, and this
+    process stays free to take a stop signal, which ends the child at once. ``progress(elapsed_s)`` is called
+    every ``every_s`` seconds while the child works. A child that fails or dies raises RuntimeError (with its
+    traceback)."""
+    ctx = mp.get_context("spawn")       # not forked: a process that ran CoACD before has its OpenMP threads,
+                                        # whose locks a forked child inherits taken (it waits for ever)
     reader, writer = ctx.Pipe(duplex=False)
     child = ctx.Process(target=_decompose_in_child, name="coacd", daemon=True,
                         args=(writer, os.getpid(), np.asarray(vertices, float), np.asarray(faces, np.int32),

@@ -11,7 +11,7 @@ object frame (:mod:`rig.model.objects.meshio`), decomposed into convex hulls lik
   (the catalogue's objects have 1,000 to 6,000 faces). Decimate it first (e.g. MeshLab's "Quadric Edge
   Collapse Decimation", or Blender's Decimate modifier) to 50,000 faces or fewer.
 - **Progress and signals.** Each long step says so on stderr (reading, repairing, the decomposition, every 30 s
-  while it runs). CoACD runs in a child process (:func:`rig.model.objects.hulls.convex_decomposition_in_child`),
+  while it runs). CoACD runs in a spawned child process (:func:`rig.model.objects.hulls.convex_decomposition_in_child`),
   so SIGINT, SIGTERM and SIGHUP end the import at once as they end every command (exit 1, ``error: interrupted
   by SIGTERM``); nothing is written before the end.
 """
