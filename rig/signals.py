@@ -17,7 +17,7 @@ from collections.abc import Callable, Iterator
 
 from rig.errors import Interrupted
 
-__all__ = ["STOP_SIGNALS", "Interrupted", "at_command_end", "stop_on_signals"]
+__all__ = ["STOP_SIGNALS", "Interrupted", "at_command_end", "deferred", "stop_on_signals"]
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
@@ -42,6 +42,31 @@ def at_command_end(fn: Callable[[], None]) -> bool:
     if fn not in _at_end:
         _at_end.append(fn)
     return True
+
+
+@contextlib.contextmanager
+def deferred() -> Iterator[None]:
+    """The stop signals that come while the block runs are held back and taken as it ends (the handlers in
+    place then run, in the order the signals came): for a step that must not be cut in two, such as writing a
+    child process's start-up data (a ``pthread_sigmask`` of the main thread is not enough: another thread of
+    the process may take the signal, and Python then runs the handler in the main thread all the same). Only in
+    the main thread (elsewhere the block runs unchanged)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    old: dict[int, object] = {}
+    for sig in STOP_SIGNALS:
+        with contextlib.suppress(ValueError, OSError):
+            if signal.getsignal(sig) is not signal.SIG_IGN:
+                old[sig] = signal.signal(sig, lambda signum, frame: came.append(signum))
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+        for sig in came:
+            signal.raise_signal(sig)
 
 
 def _run_at_end() -> None:

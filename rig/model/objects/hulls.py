@@ -26,6 +26,8 @@ import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull
 
+from rig import signals
+
 
 @dataclass(frozen=True)
 class HullSettings:
@@ -133,11 +135,14 @@ def convex_decomposition_in_child(vertices: np.ndarray, faces: np.ndarray, setti
     child = ctx.Process(target=_decompose_in_child, name="coacd", daemon=True,
                         args=(writer, os.getpid(), np.asarray(vertices, float), np.asarray(faces, np.int32),
                               settings))
-    child.start()
-    writer.close()
     t0 = time.monotonic()
     reported = 0
     try:
+        with signals.deferred():        # a stop signal waits until the child has its whole start (then ends it)
+            try:
+                child.start()
+            finally:
+                writer.close()
         while not reader.poll(0.5):
             if not child.is_alive() and not reader.poll(0):
                 raise RuntimeError(f"the convex decomposition's process ended without a result "
@@ -150,7 +155,8 @@ def convex_decomposition_in_child(vertices: np.ndarray, faces: np.ndarray, setti
     finally:
         if child.is_alive():
             child.kill()
-        child.join(timeout=10)
+        if child.pid is not None:
+            child.join(timeout=10)
         reader.close()
     if kind != "hulls":
         raise RuntimeError(f"the convex decomposition failed:\n{value}")
