@@ -2,7 +2,9 @@
 
 - :class:`HullSettings`: every CoACD parameter the rig sets, and the weld radius;
 - :func:`convex_decomposition` runs CoACD (seeded: deterministic) and re-hulls each piece
-  (:func:`weld_hull`) so it is exactly convex;
+  (:func:`weld_hull`) so it is exactly convex; :func:`convex_decomposition_in_child` does the same in a child
+  process, so that a long decomposition (CoACD's C++ does not return to Python for minutes on a large mesh,
+  and a signal waits for it) can be interrupted, with a progress line now and then;
 - :func:`hull_fit_mm` measures how far the hulls stand out of the visual surface (and how much of the
   surface they miss).
 
@@ -11,11 +13,20 @@ Vertices in the object frame, metres, except where a name says ``_mm``.
 
 from __future__ import annotations
 
+import ctypes
+import multiprocessing as mp
+import os
+import signal
+import time
+import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import trimesh
 from scipy.spatial import ConvexHull
+
+from rig import signals
 
 
 @dataclass(frozen=True)
@@ -109,6 +120,65 @@ def convex_decomposition(vertices: np.ndarray, faces: np.ndarray,
         hulls = [(np.asarray(h.vertices, float), np.asarray(h.faces, np.int32))]
     hulls.sort(key=lambda vf: (round(float(vf[0][:, 2].mean()), 6), round(float(vf[0][:, 0].mean()), 6)))
     return hulls
+
+
+def convex_decomposition_in_child(vertices: np.ndarray, faces: np.ndarray, settings: HullSettings = HullSettings(),
+                                  progress: Callable[[float], None] | None = None,
+                                  every_s: float = 30.0) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`convex_decomposition` in a child process (spawned, a fresh interpreter): the same hulls, and this
+    process stays free to take a stop signal, which ends the child at once. ``progress(elapsed_s)`` is called
+    every ``every_s`` seconds while the child works. A child that fails or dies raises RuntimeError (with its
+    traceback)."""
+    ctx = mp.get_context("spawn")       # not forked: a process that ran CoACD before has its OpenMP threads,
+                                        # whose locks a forked child inherits taken (it waits for ever)
+    reader, writer = ctx.Pipe(duplex=False)
+    child = ctx.Process(target=_decompose_in_child, name="coacd", daemon=True,
+                        args=(writer, os.getpid(), np.asarray(vertices, float), np.asarray(faces, np.int32),
+                              settings))
+    t0 = time.monotonic()
+    reported = 0
+    try:
+        with signals.deferred():        # a stop signal waits until the child has its whole start (then ends it)
+            try:
+                child.start()
+            finally:
+                writer.close()
+        while not reader.poll(0.5):
+            if not child.is_alive() and not reader.poll(0):
+                raise RuntimeError(f"the convex decomposition's process ended without a result "
+                                   f"(exit code {child.exitcode})")
+            elapsed = time.monotonic() - t0
+            if progress is not None and elapsed >= (reported + 1) * every_s:
+                reported += 1
+                progress(elapsed)
+        kind, value = reader.recv()
+    finally:
+        if child.is_alive():
+            child.kill()
+        if child.pid is not None:
+            child.join(timeout=10)
+        reader.close()
+    if kind != "hulls":
+        raise RuntimeError(f"the convex decomposition failed:\n{value}")
+    return value
+
+
+def _decompose_in_child(writer, parent_pid: int, vertices: np.ndarray, faces: np.ndarray,
+                        settings: HullSettings) -> None:
+    """The child of :func:`convex_decomposition_in_child`: the hulls, or the traceback, sent back. It ends
+    with its parent, even a parent killed with kill -9 (Linux: ``PR_SET_PDEATHSIG``)."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))     # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        return
+    try:
+        writer.send(("hulls", convex_decomposition(vertices, faces, settings)))
+    except Exception:
+        writer.send(("error", traceback.format_exc()))
+    finally:
+        writer.close()
 
 
 def hull_fit_mm(hulls, vertices: np.ndarray, faces: np.ndarray, n_samples: int = 2000,
