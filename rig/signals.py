@@ -68,10 +68,10 @@ def deferred() -> Iterator[None]:
     try:
         yield
     finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
-        for sig in came:
-            signal.raise_signal(sig)
+        for signum, h in old.items():
+            signal.signal(signum, h)
+        for signum in came:
+            signal.raise_signal(signum)
 
 
 def _run_at_end() -> None:
