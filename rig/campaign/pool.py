@@ -32,6 +32,7 @@ import traceback
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from pathlib import Path
+from typing import Any
 
 from threadpoolctl import threadpool_limits
 
@@ -164,11 +165,11 @@ def _worker_env():
     try:
         yield
     finally:
-        for k, v in saved.items():
-            if v is None:
+        for k, before in saved.items():
+            if before is None:
                 os.environ.pop(k, None)
             else:
-                os.environ[k] = v
+                os.environ[k] = before
 
 
 class LocalPool:
@@ -189,7 +190,8 @@ class LocalPool:
         # (the episode runner and its heavy imports came with rig.campaign.stream: a forked worker inherits them)
         self.stall_override = _stall_override()
         self.start_method = worker_start_method()
-        self._ctx = mp.get_context(self.start_method)
+        # (typed Any: the stubs give get_context(str) the BaseContext, which lacks Process)
+        self._ctx: Any = mp.get_context(self.start_method)
         self.live = live is not None
         self._live_options = live
         self.workers: list[_Worker] = []
@@ -287,13 +289,13 @@ class _PoolRun:
 
     def take_reports(self, timeout_s: float) -> None:
         """Handle what the workers sent, waiting up to ``timeout_s`` for the first report or a worker's end."""
-        by_conn = {w.conn: w for w in self.pool.workers}
-        by_sentinel = {w.proc.sentinel: w for w in self.pool.workers}
-        for ready in wait([*by_conn, *by_sentinel], timeout=timeout_s):
-            if ready in by_conn:
-                self._drain(by_conn[ready])
-            elif not by_sentinel[ready].done:
-                self._died(by_sentinel[ready])
+        workers = list(self.pool.workers)
+        ready = set(wait([h for w in workers for h in (w.conn, w.proc.sentinel)], timeout=timeout_s))
+        for w in workers:
+            if w.conn in ready:                                   # a report
+                self._drain(w)
+            if w.proc.sentinel in ready and not w.done:           # the process ended without saying it is done
+                self._died(w)
             if self.error is not None:
                 return
 

@@ -72,6 +72,8 @@ import threading
 import time
 from dataclasses import dataclass, replace
 
+from foxglove.websocket import ChannelView, Client, ServerListener
+
 from rig import signals
 from rig.errors import InputError, say
 from rig.io.mcap_writer import channel_schemas, forget_channel
@@ -151,26 +153,15 @@ def check_live_options(host: str, port: int, speed: float, ports: int = 1) -> Li
     return LiveOptions(host=host, port=int(port), speed=float(speed))
 
 
-class _Listener:
-    """The server's callbacks (every method of ``foxglove.websocket.ServerListener`` that the SDK calls)."""
+class _Listener(ServerListener):
+    """The server's callbacks: a subscription latches the topic's last message to the new subscriber; every
+    other callback is ``ServerListener``'s (nothing to do)."""
 
     def __init__(self, server: LiveServer):
         self._server = server
 
-    def on_subscribe(self, client, channel) -> None:
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
         self._server._on_subscribe(channel.topic)
-
-    def on_unsubscribe(self, client, channel) -> None:
-        pass
-
-    def on_client_advertise(self, client, channel) -> None:
-        pass
-
-    def on_client_unadvertise(self, client, client_channel_id) -> None:
-        pass
-
-    def on_message_data(self, client, client_channel_id, data) -> None:
-        pass
 
 
 class LiveServer:
