@@ -472,7 +472,8 @@ def config_from_dict(data: dict[str, Any], source: str = "config", retired: str 
                              f"(known: {', '.join(sections)})")
         if not isinstance(values, dict):
             raise InputError(f"{source}: [{sec_name}] must be a table")
-        cls = sections[sec_name].default_factory  # type: ignore[misc]
+        cls = sections[sec_name].default_factory
+        assert isinstance(cls, type) and dataclasses.is_dataclass(cls)  # every section is a dataclass
         known = {f.name: f for f in fields(cls)}
         checked = {}
         values = _renamed(sec_name, values, source)
