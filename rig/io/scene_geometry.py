@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import TypedDict
 
 import mujoco
 import numpy as np
@@ -57,7 +58,16 @@ def _geom_rgba(model: mujoco.MjModel, g: int) -> np.ndarray:
     return rgba
 
 
-def _geom_primitives(model: mujoco.MjModel, g: int, prims: dict[str, list]) -> None:
+class _Primitives(TypedDict):
+    """The primitives of one body's entity, by :class:`SceneEntity` field."""
+
+    cubes: list[CubePrimitive]
+    spheres: list[SpherePrimitive]
+    cylinders: list[CylinderPrimitive]
+    triangles: list[TriangleListPrimitive]
+
+
+def _geom_primitives(model: mujoco.MjModel, g: int, prims: _Primitives) -> None:
     """Append the Foxglove primitives of geom ``g`` (pose relative to its body) to ``prims``."""
     gtype = int(model.geom_type[g])
     size = np.asarray(model.geom_size[g], dtype=float)
@@ -155,12 +165,12 @@ def scene_geometry(model: mujoco.MjModel) -> SceneGeometry:
         _SCENE_CACHE.move_to_end(key)
         return cached
     names = frame_names(model)
-    per_body: dict[int, dict[str, list]] = {}
+    per_body: dict[int, _Primitives] = {}
     for g in range(model.ngeom):
         if not is_visual_geom(model, g):
             continue
         b = int(model.geom_bodyid[g])
-        prims = per_body.setdefault(b, {"cubes": [], "spheres": [], "cylinders": [], "triangles": []})
+        prims = per_body.setdefault(b, _Primitives(cubes=[], spheres=[], cylinders=[], triangles=[]))
         _geom_primitives(model, g, prims)
     entities = []
     for b in sorted(per_body):

@@ -76,6 +76,18 @@ def float32_precise(a) -> np.ndarray:
     return np.asarray(a, dtype=np.float64).astype(np.float32).astype(np.float64)
 
 
+def _xyz(a) -> tuple[float, float, float]:
+    """A 3-vector as a tuple of floats."""
+    x, y, z = map(float, a)
+    return x, y, z
+
+
+def _wxyz(a) -> tuple[float, float, float, float]:
+    """A quaternion (w x y z) as a tuple of floats."""
+    w, x, y, z = map(float, a)
+    return w, x, y, z
+
+
 @dataclass(frozen=True)
 class StaticFrame:
     """One fixed frame: ``parent_T_child`` = (``position`` m, ``quat_wxyz`` unit, w >= 0)."""
@@ -105,8 +117,8 @@ class FrameTree:
         parents = np.asarray(model.body_parentid, dtype=np.int64)
         moving = np.array([b for b in range(1, model.nbody)
                            if model.body_jntnum[b] > 0 or model.body_mocapid[b] >= 0], dtype=np.int64)
-        static = [StaticFrame(names[parents[b]], names[b], tuple(map(float, model.body_pos[b])),
-                              tuple(map(float, _unit_wxyz(model.body_quat[b]))))
+        static = [StaticFrame(names[parents[b]], names[b], _xyz(model.body_pos[b]),
+                              _wxyz(_unit_wxyz(model.body_quat[b])))
                   for b in range(1, model.nbody) if b not in set(moving.tolist())]
         n_bodies = len(static)
         if camera is not None:
@@ -117,13 +129,13 @@ class FrameTree:
                 raise ValueError(f"camera {camera!r} is not fixed to its body: its optical frame would move")
             q = _unit_wxyz(quat_mul_wxyz(np.asarray(model.cam_quat[c], dtype=float), CAM_Q_OPTICAL))
             static.append(StaticFrame(names[int(model.cam_bodyid[c])], OPTICAL_FRAME,
-                                      tuple(map(float, model.cam_pos[c])), tuple(map(float, q))))
+                                      _xyz(model.cam_pos[c]), _wxyz(q)))
         for site in sites:
             s = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
             if s < 0:
                 raise ValueError(f"site {site!r} is not in the model")
-            static.append(StaticFrame(names[int(model.site_bodyid[s])], site, tuple(map(float, model.site_pos[s])),
-                                      tuple(map(float, _unit_wxyz(model.site_quat[s])))))
+            static.append(StaticFrame(names[int(model.site_bodyid[s])], site, _xyz(model.site_pos[s]),
+                                      _wxyz(_unit_wxyz(model.site_quat[s]))))
         every = list(names) + [f.child for f in static[n_bodies:]]
         dup = next((n for n in every if every.count(n) > 1), None)
         if dup is not None:
