@@ -70,12 +70,14 @@ def _header(raw: bytes, p: Path) -> tuple[MetaData, bytes]:
         names = [n if n != "_" else f"_pad{i}" for i, n in enumerate(header["FIELDS"])]
         width = int(header["WIDTH"][0])
         height = int(header.get("HEIGHT", ["1"])[0])
-        meta = MetaData(fields=tuple(names), size=tuple(int(v) for v in header["SIZE"]),
-                        type=tuple(v.upper() for v in header["TYPE"]),
-                        count=tuple(int(v) for v in header.get("COUNT", ["1"] * len(names))),
-                        width=width, height=height,
-                        points=int(header.get("POINTS", [str(width * height)])[0]),
-                        data=header["DATA"][0].lower())
+        # the file's words, validated by pydantic (TYPE one of F U I, DATA an Encoding, ...)
+        values: dict[str, Any] = {
+            "fields": tuple(names), "size": tuple(int(v) for v in header["SIZE"]),
+            "type": tuple(v.upper() for v in header["TYPE"]),
+            "count": tuple(int(v) for v in header.get("COUNT", ["1"] * len(names))),
+            "width": width, "height": height, "points": int(header.get("POINTS", [str(width * height)])[0]),
+            "data": header["DATA"][0].lower()}
+        meta = MetaData(**values)
     except (KeyError, ValueError, IndexError) as e:       # pydantic's ValidationError is a ValueError
         raise InputError(f"{p}: malformed PCD header ({e})") from None
     if not (len(meta.fields) == len(meta.size) == len(meta.type) == len(meta.count)):
@@ -129,7 +131,9 @@ def _binary_fields(body: bytes, meta: MetaData, p: Path) -> dict[str, np.ndarray
     """The fields of ``DATA binary`` / ``binary_compressed``, decoded by ``pypcd4`` (fields with a count
     above 1 come back as ``<name>__0000``, ... and are joined into (N, count) arrays)."""
     try:
-        data = PointCloud.from_fileobj(io.BytesIO(meta.compose_header().encode("ascii") + body)).pc_data
+        # pypcd4 annotates a BufferedReader; it only iterates, reads and seeks, which a BytesIO does
+        data = PointCloud.from_fileobj(io.BytesIO(meta.compose_header().encode("ascii") + body)  # type: ignore[arg-type]
+                                       ).pc_data
     except Exception as e:      # short data, an LZF stream that does not decode, ...
         raise InputError(f"{p}: PCD {meta.data.value} data is corrupt or truncated ({type(e).__name__}: {e})") \
             from None
@@ -194,7 +198,8 @@ def write_pcd(path: str | os.PathLike, points: Any, colors: Any = None, normals:
     """
     pts = as_points(points)
     n = pts.shape[0]
-    columns, names, types = [pts[:, 0], pts[:, 1], pts[:, 2]], ["x", "y", "z"], [np.float32] * 3
+    columns, names = [pts[:, 0], pts[:, 1], pts[:, 2]], ["x", "y", "z"]
+    types: list[type[np.generic]] = [np.float32] * 3
     if colors is not None:
         cols = np.asarray(colors).reshape(-1, 3)
         if cols.shape[0] != n:
