@@ -305,7 +305,7 @@ def read_scan_streams(path, cloud_config=None) -> dict:
     return scan_streams(read_episode(path, decode=False), path, cloud_config)
 
 
-def crop_config(config_toml: str | None, where: str = "episode"):
+def crop_config(config_toml: str | None, where: str = "episode") -> CloudConfig:
     """The workspace crop of an episode's ``config.toml`` attachment: a :class:`rig.config.CloudConfig` with the
     file's ``[cloud]`` ``crop_x_m``, ``crop_y_m`` and ``crop_z_m`` (the defaults for those it does not name).
     Only these keys are read, so the configuration of an older version reads too. InputError if one is not
@@ -314,16 +314,24 @@ def crop_config(config_toml: str | None, where: str = "episode"):
         return CloudConfig()
     section = parse_toml(config_toml, f"{where}: the {CONFIG_ATTACHMENT} attachment",
                          f"{where}: the {CONFIG_ATTACHMENT} attachment is not valid TOML").get("cloud", {})
-    crop = {}
-    for key in ("crop_x_m", "crop_y_m", "crop_z_m"):
-        if not isinstance(section, dict) or key not in section:
-            continue
-        v = section[key]
-        if (not isinstance(v, list) or len(v) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float))
-                                                           or not math.isfinite(x) for x in v) or v[0] > v[1]):
-            raise InputError(f"{where}: {CONFIG_ATTACHMENT} cloud.{key} = {v!r}, expected [lo, hi]")
-        crop[key] = (float(v[0]), float(v[1]))
-    return dataclasses.replace(CloudConfig(), **crop)
+    if not isinstance(section, dict):
+        section = {}
+    default = CloudConfig()
+    return dataclasses.replace(default, crop_x_m=_crop_interval(section, "crop_x_m", default.crop_x_m, where),
+                               crop_y_m=_crop_interval(section, "crop_y_m", default.crop_y_m, where),
+                               crop_z_m=_crop_interval(section, "crop_z_m", default.crop_z_m, where))
+
+
+def _crop_interval(section: dict[str, Any], key: str, default: tuple[float, float],
+                   where: str) -> tuple[float, float]:
+    """The ``[lo, hi]`` of ``section[key]`` (``default`` if it is not there) for :func:`crop_config`."""
+    if key not in section:
+        return default
+    v = section[key]
+    if (not isinstance(v, list) or len(v) != 2 or any(isinstance(x, bool) or not isinstance(x, (int, float))
+                                                       or not math.isfinite(x) for x in v) or v[0] > v[1]):
+        raise InputError(f"{where}: {CONFIG_ATTACHMENT} cloud.{key} = {v!r}, expected [lo, hi]")
+    return float(v[0]), float(v[1])
 
 
 def scan_cloud(depth_mm: np.ndarray, intrinsics, world_T_optical: np.ndarray, rgb: np.ndarray | None,
@@ -363,10 +371,11 @@ def scan_streams(ep: dict, path, cloud_config=None, frame_tree: bool = True) -> 
     ``/tf`` for a caller that needs only the cloud."""
     color, depth = _first(ep, TOPIC_COLOR), _first(ep, TOPIC_DEPTH)
     info = _first(ep, TOPIC_COLOR_INFO)
-    depth_info = _first(ep, TOPIC_DEPTH_INFO) or info
-    missing = [n for n, m in (("colour image", color), ("depth image", depth), ("camera info", info)) if m is None]
-    if missing:
+    if color is None or depth is None or info is None:
+        missing = [n for n, m in (("colour image", color), ("depth image", depth), ("camera info", info))
+                   if m is None]
         raise InputError(f"{path}: no scan in this episode file (missing {', '.join(missing)})")
+    depth_info = _first(ep, TOPIC_DEPTH_INFO) or info
     c = color.decoded()
     if color.schema_name == COMPRESSED_IMAGE_SCHEMA_NAME:
         import cv2
@@ -398,6 +407,7 @@ def scan_streams(ep: dict, path, cloud_config=None, frame_tree: bool = True) -> 
         cloud_T = T_from_pose_dict(camera_pose) if camera_pose else world_T_optical
     except (KeyError, TypeError, ValueError) as e:
         raise InputError(f"{path}: the record's camera_pose is not a pose ({e})") from None
+    assert cloud_T is not None          # world_T_optical is computed for a record without a camera_pose
     if not np.all(np.isfinite(cloud_T)):
         raise InputError(f"{path}: the record's camera_pose is not finite")
     if cloud_config is None:
