@@ -303,6 +303,7 @@ class EpisodeEncoder:
         ts = stamp(t_ns)
         out = []
         if s.rgb is not None:
+            msg: CompressedImage | RawImage
             rgb = np.ascontiguousarray(s.rgb)
             if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
                 raise ValueError(f"rgb must be uint8 HxWx3, got {rgb.dtype} {rgb.shape}")
@@ -432,7 +433,7 @@ def display_mask(pixels, camera_info: dict | None, n: int) -> np.ndarray:
     if pix.shape != (n,) or not np.issubdtype(pix.dtype, np.integer):
         raise ValueError(f"cloud_pixels must be ({n},) integers, got {pix.dtype} {pix.shape}")
     try:
-        width = int(camera_info["width"])
+        width = int((camera_info or {})["width"])
     except (KeyError, TypeError, ValueError):
         raise ValueError("cloud_pixels needs camera_info with the image width") from None
     v, u = np.divmod(pix, width)
