@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Protocol
 
 import foxglove
 import mujoco
@@ -68,9 +69,16 @@ __all__ = ["candidate_marker_m", "channel_schemas", "forget_channel", "write_epi
 # The file
 # --------------------------------------------------------------------------------------------------
 
+class _SchemaMessage(Protocol):
+    """A Foxglove message type: its class gives its schema."""
+
+    @staticmethod
+    def get_schema() -> Schema: ...
+
+
 def channel_schemas(color_format: str = "raw") -> dict[str, tuple[Schema, str]]:
     """topic -> (schema, message encoding) of every topic of :data:`rig.io.topics.TOPICS`."""
-    proto = {
+    proto: dict[str, type[_SchemaMessage]] = {
         TOPIC_SCENE: SceneUpdate, TOPIC_TF: FrameTransforms, TOPIC_TF_STATIC: FrameTransforms,
         TOPIC_COLOR: CompressedImage if color_format == "png" else RawImage, TOPIC_DEPTH: RawImage,
         TOPIC_COLOR_INFO: CameraCalibration, TOPIC_DEPTH_INFO: CameraCalibration, TOPIC_POINTS: PointCloud,
