@@ -12,6 +12,7 @@ import numpy as np
 
 from rig.behaviour import BEHAVIOUR_VERSION
 from rig.config import config_from_toml
+from rig.episode.context import EpisodeSpec
 from rig.episode.runner import EpisodeRunner
 from rig.errors import InputError
 from rig.frames import T_from_pose_dict, rotation_angle_deg
@@ -33,13 +34,12 @@ def replay_file(path) -> tuple[bool, list[str]]:
     cfg = config_from_toml(toml, source=f"{path} config.toml", retired="ignore")
     given = replay_inputs(rec, str(path))
     runner = EpisodeRunner(cfg, given["object"], record_streams=False, calibration_seed=given["calibration_seed"])
-    kwargs = {}
-    if given["grasp_pose"] is not None:
-        kwargs["grasp_world_T"] = T_from_pose_dict(given["grasp_pose"])
+    spec = EpisodeSpec(attempt=given["attempt"], placement=given["placement"], scan_index=given["scan_index"],
+                       seed=given["seed"], success_ratio_before=given["success_ratio_before"],
+                       force_n=given["force_n"], grasp_world_T=(None if given["grasp_pose"] is None
+                                                                else T_from_pose_dict(given["grasp_pose"])))
     try:
-        new = runner.run(attempt=given["attempt"], placement=given["placement"], scan_index=given["scan_index"],
-                         seed=given["seed"], success_ratio_before=given["success_ratio_before"],
-                         force_n=given["force_n"], **kwargs)
+        new = runner.run(spec)
     finally:
         runner.close()
     diffs = []
