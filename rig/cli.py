@@ -276,6 +276,11 @@ def _program() -> list[str]:
     return ["python", "collect.py"]
 
 
+#: The attribute holding the resume command on the exception that ends a campaign run (read by :func:`_hint`
+#: when the command reports it): the exception may be of any type, so the attribute is set by name.
+_RESUME_HINT = "resume_hint"
+
+
 def resume_command(a, specs) -> str:
     """The exact command that resumes the campaigns ``a`` (the parsed ``run`` arguments) started."""
     from rig.campaign.spec import format_seeds
@@ -318,7 +323,7 @@ def _cmd_run(a) -> int:
         raise
     except BaseException as e:
         if isinstance(e, Exception | KeyboardInterrupt) and any((s.out / CONFIG).is_file() for s in specs):
-            e.resume_hint = resume_command(a, specs)
+            setattr(e, _RESUME_HINT, resume_command(a, specs))
         raise
     if len(specs) == 1:
         print(json.dumps(summaries[0]["total"]))
@@ -447,7 +452,7 @@ _ENVIRONMENT_ERRNOS = {errno.ENOSPC: "no space left on device", errno.EDQUOT: "d
 
 
 def _hint(e: BaseException) -> str:
-    cmd = getattr(e, "resume_hint", None)
+    cmd = getattr(e, _RESUME_HINT, None)
     return f"; every finished episode is kept, resume with: {cmd}" if cmd else ""
 
 
@@ -473,10 +478,11 @@ def main(argv: list[str] | None = None) -> int:
         if e.errno == errno.ENAMETOOLONG:       # a name given on the command line (or made from one) too long
             say(f"error: file name too long{f': {e.filename}' if e.filename else ''}")
             return 2
-        if e.errno not in _ENVIRONMENT_ERRNOS:
+        environment = _ENVIRONMENT_ERRNOS.get(e.errno) if e.errno is not None else None
+        if environment is None:
             traceback.print_exc()
         where = f": {e.filename}" if e.filename else ""
-        what = _ENVIRONMENT_ERRNOS.get(e.errno) or (e.strerror or f"{type(e).__name__}: {e}")
+        what = environment or (e.strerror or f"{type(e).__name__}: {e}")
         say(f"error: {what}{where}{_hint(e)}")
         return 1
     except Exception as e:  # anything else: exit 1, with the traceback for a bug report
