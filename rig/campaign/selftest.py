@@ -92,8 +92,8 @@ def rerun_problems(out: Path, records: list[EpisodeRecord], record: EpisodeRecor
     return problems
 
 
-def run_selftest(objects: str = DEFAULT_OBJECTS, attempts: int = DEFAULT_ATTEMPTS, upright: int = DEFAULT_UPRIGHT,
-                 seed: int = 0, workers: int = 1, out: str | Path | None = None,
+def run_selftest(objects: str = DEFAULT_OBJECTS, attempts: int = DEFAULT_ATTEMPTS,
+                 upright: int | None = DEFAULT_UPRIGHT, seed: int = 0, workers: int = 1, out: str | Path | None = None,
                  config_path: str | None = None) -> SelftestResult:
     """Run the self-test (module docstring). ``out``: keep the campaign there (a new or empty directory);
     without it the campaign goes into a temporary directory, removed at the end. InputError on bad input,
