@@ -119,6 +119,38 @@ def _check_positive(value, what: str) -> float:
     return v
 
 
+def _read_checked_mesh(path, scale: float):
+    """The mesh file read (its face count checked before and after), scaled by ``scale`` and repaired, with the
+    repair's report and the object's height (m), refused when implausibly tall or short."""
+    _check_face_count(header_face_count(Path(path)), path)
+    _progress(f"reading {path}")
+    raw = meshio.read_mesh_file(path)
+    _check_face_count(len(raw.faces), path)
+    raw = trimesh.Trimesh(np.asarray(raw.vertices) * scale, raw.faces, process=False)
+    _progress(f"{len(raw.faces):,} faces; repairing")
+    mesh, report = meshio.repair_mesh(raw, label=str(path))
+    height = float(mesh.bounds[1][2] - mesh.bounds[0][2])
+    if height > MAX_HEIGHT_M:
+        hint = ("; is the file in millimetres? use --scale 0.001" if scale == 1.0
+                else f" after --scale {scale:g}")
+        raise InputError(f"{path}: the object is {height:.3g} m tall, over {MAX_HEIGHT_M} m{hint}")
+    if height < MIN_HEIGHT_M:
+        raise InputError(f"{path}: the object is {height * 1000:.3g} mm tall, under "
+                         f"{MIN_HEIGHT_M * 1000:g} mm (check --scale)")
+    return mesh, report, height
+
+
+def _imported_toml_with(imp_path: Path, entry: dict) -> str:
+    """The text of ``imported.toml`` with ``entry`` in place of any entry of its name, in id order (checked to
+    read back)."""
+    imp = [e for e in read_toml(imp_path).get("object", []) if e.get("name") != entry["name"]]
+    imp.append(entry)
+    imp.sort(key=lambda e: e["id"])
+    toml_text = _imported_toml(imp)
+    tomllib.loads(toml_text)  # what is written must read back
+    return toml_text
+
+
 def import_mesh(path, name, mass_kg, scale=1.0, force=False, objects_dir=None, material=None) -> dict:
     """Import a mesh file (.ply, .obj, .stl) as a new object ``name`` of ``mass_kg`` kilograms.
 
@@ -143,21 +175,7 @@ def import_mesh(path, name, mass_kg, scale=1.0, force=False, objects_dir=None, m
     existing = {e["name"]: e for e in entries}
     if (name in existing or (d / name).exists()) and not force:
         raise InputError(f"object {name!r} already exists (use --force to replace it)")
-    _check_face_count(header_face_count(Path(path)), path)
-    _progress(f"reading {path}")
-    raw = meshio.read_mesh_file(path)
-    _check_face_count(len(raw.faces), path)
-    raw = trimesh.Trimesh(np.asarray(raw.vertices) * s, raw.faces, process=False)
-    _progress(f"{len(raw.faces):,} faces; repairing")
-    mesh, report = meshio.repair_mesh(raw, label=str(path))
-    height = float(mesh.bounds[1][2] - mesh.bounds[0][2])
-    if height > MAX_HEIGHT_M:
-        hint = ("; is the file in millimetres? use --scale 0.001" if s == 1.0
-                else f" after --scale {s:g}")
-        raise InputError(f"{path}: the object is {height:.3g} m tall, over {MAX_HEIGHT_M} m{hint}")
-    if height < MIN_HEIGHT_M:
-        raise InputError(f"{path}: the object is {height * 1000:.3g} mm tall, under "
-                         f"{MIN_HEIGHT_M * 1000:g} mm (check --scale)")
+    mesh, report, height = _read_checked_mesh(path, s)
     V, obj_T_file = meshio.to_object_frame(np.asarray(mesh.vertices))
     F = np.asarray(mesh.faces, np.int32)
     if name in existing:
@@ -182,15 +200,10 @@ def import_mesh(path, name, mass_kg, scale=1.0, force=False, objects_dir=None, m
                                     provenance=provenance))
     # the new imported.toml, prepared before anything is written
     imp_path = d / IMPORTED_FILE
-    imp = read_toml(imp_path).get("object", [])
-    imp = [e for e in imp if e.get("name") != name]
-    imp.append({"id": obj_id, "name": name, "mass_kg": mass, "height_m": round(height, 6),
-                "source": "imported", "source_file": Path(path).name, "scale": s, "material": material,
-                "friction": [float(x) for x in friction],
-                "colors": {"body": [float(c) for c in colors.get("body", DEFAULT_RGB)]}})
-    imp.sort(key=lambda e: e["id"])
-    toml_text = _imported_toml(imp)
-    tomllib.loads(toml_text)  # what is written must read back
+    toml_text = _imported_toml_with(imp_path, {
+        "id": obj_id, "name": name, "mass_kg": mass, "height_m": round(height, 6), "source": "imported",
+        "source_file": Path(path).name, "scale": s, "material": material, "friction": [float(x) for x in friction],
+        "colors": {"body": [float(c) for c in colors.get("body", DEFAULT_RGB)]}})
     write_folder(d / name, files)
     atomic_write(imp_path, toml_text)
     clear_cache()
