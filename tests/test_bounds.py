@@ -92,6 +92,9 @@ def make_bad(kind: str, path: Path, bomb: Path) -> str:
 
 
 KINDS = ["bomb", "fifo", "directory", "sparse"]
+# the quick tier runs each command on the bomb; the other kinds of file run in the slow tier (each command is a
+# process of its own)
+TIERED_KINDS = [pytest.param(k, marks=() if k == "bomb" else pytest.mark.slow) for k in KINDS]
 
 
 def test_the_bounds_follow_from_what_the_rig_writes(small):
@@ -102,7 +105,7 @@ def test_the_bounds_follow_from_what_the_rig_writes(small):
     assert mcap_bounds.MAX_FILE_BYTES < 1 << 30
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", TIERED_KINDS)
 def test_replay_refuses_a_bad_episode_file_at_once(tmp_path, bomb, kind):
     needle = make_bad(kind, tmp_path / "x.mcap", bomb)
     refused(bounded("replay", tmp_path / "x.mcap"), needle)
@@ -114,7 +117,7 @@ def test_a_chunk_that_decompresses_to_more_than_it_declares(tmp_path):
     refused(bounded("replay", p), "decompresses to more than the 2000000 bytes it declares")
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", TIERED_KINDS)
 def test_check_reports_a_bad_episode_file_as_a_violation(copy, bomb, kind):
     needle = make_bad(kind, mcap_path(copy, "salt", 1), bomb)
     for quick in ([], ["--quick"]):
@@ -124,13 +127,14 @@ def test_check_reports_a_bad_episode_file_as_a_violation(copy, bomb, kind):
         assert any("salt/001" in line and want in line for line in r.stdout.splitlines()), r.stdout
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", TIERED_KINDS)
 def test_export_refuses_a_bad_episode_file(copy, tmp_path, bomb, kind):
     needle = make_bad(kind, mcap_path(copy, "salt", 1), bomb)
     refused(bounded("export", copy, "--format", "supermarket6dof", "--to", tmp_path / "ds"), needle)
     assert not (tmp_path / "ds").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["bomb", "sparse"])
 def test_resume_redoes_an_episode_whose_file_is_beyond_the_bounds(copy, small, bomb, kind):
     path = mcap_path(copy, "salt", 1)
@@ -141,6 +145,7 @@ def test_resume_redoes_an_episode_whose_file_is_beyond_the_bounds(copy, small, b
     assert path.read_bytes() == mcap_path(small, "salt", 1).read_bytes()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["fifo", "directory"])
 def test_resume_refuses_an_episode_file_that_is_no_regular_file(copy, bomb, kind):
     make_bad(kind, mcap_path(copy, "salt", 1), bomb)

@@ -131,6 +131,7 @@ def test_a_stamp_without_digests_resumes_with_a_warning_and_records_them(made, c
 # ------------------------------------------------------------------------------ 2. the lock is the directory's
 
 
+@pytest.mark.slow
 def test_deleting_the_lock_file_under_a_running_writer_lets_no_second_writer_in(tmp_path):
     d = tmp_path / "live"
     p = spawn_run(ARGS2, d)
@@ -171,6 +172,15 @@ def test_an_export_removes_a_killed_exports_temporary_folder(made, tmp_path):
     (dead / "json_files" / "19" / "0").write_text("{}")
     collect("export", made / "ref", "--format", "supermarket6dof", "--to", to, check=True)
     assert sorted(p.name for p in to.iterdir()) == ["grasp_ds"]
+
+
+def test_an_export_into_the_campaign_it_reads_is_refused(made, tmp_path):
+    d = tmp_path / "c"
+    shutil.copytree(made / "ref", d)
+    before = tree(d)
+    for to in (d / "episodes" / "ds", d):
+        refused(collect("export", d, "--format", "supermarket6dof", "--to", to), f"inside the campaign {d}")
+    assert tree(d) == before
 
 
 def test_an_export_of_zero_attempts_says_so_and_writes_nothing(made, tmp_path):
@@ -219,6 +229,7 @@ def test_a_run_whose_every_try_is_invalid_fails_and_says_why(tmp_path, monkeypat
     assert len(recs) == 2 and all(x["invalid"] for x in recs)
 
 
+@pytest.mark.slow
 def test_a_writer_holding_only_the_lock_file_is_still_refused(tmp_path):
     """A writer of a file system without directory locks (or an earlier rig) holds ``DIR/.lock`` alone."""
     import fcntl
@@ -235,6 +246,7 @@ def test_a_writer_holding_only_the_lock_file_is_still_refused(tmp_path):
         os.close(fd)
 
 
+@pytest.mark.slow
 def test_a_second_export_into_the_same_folder_is_refused_while_the_first_writes(made, tmp_path):
     from rig.campaign.lock import CampaignLock
     to = tmp_path / "ds"

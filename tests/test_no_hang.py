@@ -82,6 +82,7 @@ def _half_request_client(port: int, proc=None) -> socket.socket:
 # ------------------------------------------------------------------------------------------- 1. the live view
 
 
+@pytest.mark.slow
 def test_trial_live_ends_with_idle_slow_and_garbage_clients(tmp_path):
     port = free_port()
     out = tmp_path / "e.mcap"
@@ -101,6 +102,7 @@ def test_trial_live_ends_with_idle_slow_and_garbage_clients(tmp_path):
     assert out.is_file() and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_sigterm_while_the_live_server_stops_gives_the_promised_line(tmp_path):
     """The work is done (the episode file is written) and an idle client holds the server's stop: SIGTERM then
     takes the path of every other stop (exit 1, ``error: interrupted by SIGTERM``)."""
@@ -193,6 +195,7 @@ def _finish(p: subprocess.Popen) -> str:
             p.communicate()
 
 
+@pytest.mark.slow
 def test_a_stopped_worker_is_killed_and_its_stream_moves(reference, tmp_path):
     """SIGSTOP on a worker: the watchdog reports it in one line, kills it and gives its stream to a fresh
     worker; the run ends as an undisturbed one (the same records)."""
@@ -235,6 +238,7 @@ def _copy_of_the_rig(tmp_path: Path) -> Path:
     return copy
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", [2, 1])
 def test_a_fault_in_a_worker_stops_the_run_with_its_traceback_in_a_log(reference, tmp_path, workers):
     """An exception that is not the rig's "attempt cannot be run" (here: salt's hulls file cut in half, read
@@ -266,6 +270,7 @@ def test_a_fault_in_a_worker_stops_the_run_with_its_traceback_in_a_log(reference
     assert comparable(d) == comparable(reference)
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_reported_in_one_line(reference, tmp_path):
     d = tmp_path / "killed"
     p = _spawn("run", *ARGS, "--workers", "2", "--no-progress", "--out", d)
@@ -330,6 +335,7 @@ def test_an_import_over_the_face_limit_is_refused_at_once(tmp_path):
         assert not (copy / "objects" / "scan").exists()
 
 
+@pytest.mark.slow
 def test_sigterm_during_the_convex_decomposition_ends_the_import(tmp_path):
     copy = _copy_of_the_rig(tmp_path)
     v, f = _bumpy_sphere(5)                               # 20,480 faces: minutes of CoACD

@@ -118,12 +118,9 @@ def remove_dead_temporaries(to: Path) -> list[Path]:
     return gone
 
 
-def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool = False) -> int:
-    """Write the campaign in the real dataset's layout; returns the number of attempts exported."""
-    if fmt != "supermarket6dof":
-        raise InputError(f"--format {fmt!r}: only supermarket6dof is known")
-    directory, to = Path(directory), Path(to)
-    camp, gaps = readable_campaign(directory, "export")
+def _exportable(directory: Path, camp: Campaign, gaps: dict, allow_incomplete: bool) -> list[EpisodeRecord]:
+    """The campaign's records to export, or InputError: none labelled, or attempts not run or unlabelled without
+    ``allow_incomplete``."""
     records = [r for r in camp.records() if r.object in camp.objects]
     if not records:
         raise InputError(f"{directory}: the journal holds no episodes")
@@ -140,6 +137,20 @@ def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool 
         raise InputError(f"{directory}: the dataset's loaders read every attempt of every object, and this "
                          f"campaign lacks some: {'; '.join(why)}; --allow-incomplete exports the labelled "
                          f"attempts only")
+    return records
+
+
+def export_campaign(directory: Path, fmt: str, to: Path, allow_incomplete: bool = False) -> int:
+    """Write the campaign in the real dataset's layout; returns the number of attempts exported."""
+    if fmt != "supermarket6dof":
+        raise InputError(f"--format {fmt!r}: only supermarket6dof is known")
+    directory, to = Path(directory), Path(to)
+    camp, gaps = readable_campaign(directory, "export")
+    if to.resolve().is_relative_to(directory.resolve()):
+        raise InputError(f"--to {to}: inside the campaign {directory} (the export would change the campaign it "
+                         f"reads; give a folder outside it)")
+    records = _exportable(directory, camp, gaps, allow_incomplete)
+    missing, unlabelled = gaps["missing"], gaps["unlabelled"]
     made = _prepare_to(to)
     try:
         with CampaignLock.acquire(to, "--to", busy="another export is writing into it; wait for it to end"):
