@@ -190,19 +190,21 @@ def rewrite_record(src: Path, dst: Path, **changes) -> None:
         w.finish()
 
 
+# the quick tier keeps the three the integrity issue named (a seed beyond 2^63-1, a fractional seed, a negative
+# attempt); the other fields run in the slow tier (each replay is a process of its own)
 @pytest.mark.parametrize("changes, needle", [
-    ({"seed": 2**63}, "seed = 9223372036854775808"),
-    ({"seed": -1}, "seed = -1"),
-    ({"seed": 3.5}, "seed = 3.5"),
-    ({"seed": "abc"}, "seed = 'abc'"),
-    ({"attempt": -2}, "attempt = -2"),
-    ({"attempt": [1]}, "attempt = [1]"),
-    ({"scan_index": 7}, "scan_index = 7"),
-    ({"success_ratio_before": "x"}, "success_ratio_before = 'x'"),
-    ({"calibration_seed": 1.5}, "calibration_seed = 1.5"),
-    ({"placement": 3}, "placement = 3"),
-    ({"object": 5}, "object = 5"),
-    ({"grip_force_setting_n": "strong"}, "grip_force_setting_n = 'strong'"),
+    pytest.param({"seed": 2**63}, "seed = 9223372036854775808"),
+    pytest.param({"seed": -1}, "seed = -1", marks=pytest.mark.slow),
+    pytest.param({"seed": 3.5}, "seed = 3.5"),
+    pytest.param({"seed": "abc"}, "seed = 'abc'", marks=pytest.mark.slow),
+    pytest.param({"attempt": -2}, "attempt = -2"),
+    pytest.param({"attempt": [1]}, "attempt = [1]", marks=pytest.mark.slow),
+    pytest.param({"scan_index": 7}, "scan_index = 7", marks=pytest.mark.slow),
+    pytest.param({"success_ratio_before": "x"}, "success_ratio_before = 'x'", marks=pytest.mark.slow),
+    pytest.param({"calibration_seed": 1.5}, "calibration_seed = 1.5", marks=pytest.mark.slow),
+    pytest.param({"placement": 3}, "placement = 3", marks=pytest.mark.slow),
+    pytest.param({"object": 5}, "object = 5", marks=pytest.mark.slow),
+    pytest.param({"grip_force_setting_n": "strong"}, "grip_force_setting_n = 'strong'", marks=pytest.mark.slow),
 ])
 def test_replay_refuses_a_malformed_record(small, tmp_path, changes, needle):
     p = tmp_path / "bad.mcap"
@@ -210,6 +212,7 @@ def test_replay_refuses_a_malformed_record(small, tmp_path, changes, needle):
     refused(bounded("replay", p), needle)
 
 
+@pytest.mark.slow
 def test_a_rewritten_record_still_replays(small, tmp_path):
     p = tmp_path / "same.mcap"
     rewrite_record(mcap_path(small, "salt", 0), p)
@@ -226,14 +229,14 @@ def test_a_deeply_nested_config_is_one_line(tmp_path):
     refused(bounded("trial", "--object", "salt", "--seed", "1", "--config", cfg), "nested too deeply")
 
 
-@pytest.mark.parametrize("command", ["check", "resume"])
+@pytest.mark.parametrize("command", ["check", pytest.param("resume", marks=pytest.mark.slow)])
 def test_a_deeply_nested_campaign_config_is_one_line(copy, command):
     (copy / "config.toml").write_text((copy / "config.toml").read_text() + NESTED.replace("[camera]", "[zz]"))
     args = ["check", copy] if command == "check" else ["run", *ARGS, "--out", copy, "--no-progress", "--resume"]
     refused(bounded(*args), "nested too deeply")
 
 
-@pytest.mark.parametrize("what", ["trial", "run"])
+@pytest.mark.parametrize("what", [pytest.param("trial", marks=pytest.mark.slow), "run"])
 def test_an_over_long_out_is_one_line(tmp_path, what):
     long = tmp_path / ("x" * 300)
     args = (["trial", "--object", "salt", "--seed", "1", "--out", f"{long}.mcap"] if what == "trial"

@@ -90,6 +90,7 @@ def test_torchs_dataloader_batches_it_and_subsets_keep_their_rows(campaign):
     assert not np.array_equal(GraspDataset(campaign, n_points=128, seed=4)[0]["points"], ds[0]["points"])
 
 
+@pytest.mark.slow
 def test_a_run_of_seeds_and_the_real_layout_give_the_campaigns_samples(campaign, tmp_path):
     from rig.campaign.export import export_campaign
     run_dir = tmp_path / "run"

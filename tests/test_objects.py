@@ -402,6 +402,7 @@ def test_import_of_a_built_mesh_in_millimetres_gives_it_back(tmp_path, name, yaw
         O.import_mesh(src, f"real_{name}", orig.mass_kg, scale=0.001, objects_dir=objects_dir)
 
 
+@pytest.mark.slow
 def test_import_with_force_replaces_and_build_rehulls_an_imported_object(tmp_path):
     objects_dir = tmp_path / "objects"
     objects_dir.mkdir()

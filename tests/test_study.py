@@ -136,6 +136,7 @@ def test_campaign_samples_carry_the_journal_labels_and_are_cached(campaign, cach
     assert len(msgs) == 1 and "from the cache" in msgs[0]
 
 
+@pytest.mark.slow
 def test_a_run_of_several_campaigns_pools_their_samples(campaign, cache, tmp_path, capsys):
     """`run --seed A,B --out RUN` leaves RUN/seed_<n>/ campaigns: the study pools them, in seed order, each
     campaign's samples exactly as its own (and from its own cache)."""
