@@ -241,15 +241,20 @@ def _copy_of_the_rig(tmp_path: Path) -> Path:
 @pytest.mark.slow
 @pytest.mark.parametrize("workers", [2, 1])
 def test_a_fault_in_a_worker_stops_the_run_with_its_traceback_in_a_log(reference, tmp_path, workers):
-    """An exception that is not the rig's "attempt cannot be run" (here: salt's hulls file cut in half, read
-    only by the worker that builds salt's model) stops the run with exit 1: one line naming the object, the
-    attempt, the log and the resume command; the traceback in the log; nothing retried as invalid. Resume,
-    once the file is whole again, completes the campaign as an undisturbed run. The same with one worker (the
-    command's own process)."""
+    """An exception that is not the rig's "attempt cannot be run" (here: a bug planted in a copy of the rig's
+    code, a ValueError in the close of salt's episodes, which the episode runner used to record as an invalid
+    episode and retry) stops the run with exit 1: one line naming the object, the attempt, the log and the
+    resume command; the traceback in the log; nothing retried as invalid. Resume, once the bug is gone,
+    completes the campaign as an undisturbed run. The same with one worker (the command's own process)."""
     copy = _copy_of_the_rig(tmp_path)
-    hulls = copy / "objects" / "salt" / "hulls.npz"
-    whole = hulls.read_bytes()
-    hulls.write_bytes(whole[: len(whole) // 2])
+    close = copy / "rig" / "episode" / "phases" / "close.py"
+    fixed = close.read_text()
+    planted = fixed.replace("def run(ctx: EpisodeContext) -> CloseResult:\n",
+                            "def run(ctx: EpisodeContext) -> CloseResult:\n"
+                            "    if ctx.rig.obj.name == 'salt':\n"
+                            "        raise ValueError('a bug planted by the test')\n", 1)
+    assert planted != fixed
+    close.write_text(planted)
     d = tmp_path / "fault"
     env = dict(os.environ, PYTHONPATH=str(copy))
     cmd = [sys.executable, str(copy / "collect.py"), "run", *ARGS, "--workers", str(workers), "--no-progress",
@@ -260,11 +265,11 @@ def test_a_fault_in_a_worker_stops_the_run_with_its_traceback_in_a_log(reference
     line = last_line(r.stderr)
     logs = sorted((d / "logs").glob("error-*.log"))
     assert len(logs) == 1
-    assert "salt attempt 0" in line and "BadZipFile" in line and str(logs[0]) in line and "--resume" in line
+    assert "salt attempt 0" in line and "ValueError" in line and str(logs[0]) in line and "--resume" in line
     text = logs[0].read_text()
-    assert "Traceback" in text and "hulls" in text and "BadZipFile" in text
-    assert not [rec for rec in read_journal(d) if rec["object"] == "salt"]     # not an invalid episode
-    hulls.write_bytes(whole)
+    assert "Traceback" in text and "close.py" in text and "a bug planted by the test" in text
+    assert not [rec for rec in read_journal(d) if rec.object == "salt"]     # not an invalid episode
+    close.write_text(fixed)
     r = subprocess.run([*cmd, "--resume"], capture_output=True, text=True, timeout=HANG_S, cwd=copy, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     assert comparable(d) == comparable(reference)
