@@ -21,7 +21,7 @@ import traceback
 from pathlib import Path
 
 from rig import signals
-from rig.errors import MAX_SEED, InputError, say
+from rig.errors import MAX_SEED, InputError, WorkerFailed, say
 from rig.signals import stop_on_signals
 
 
@@ -485,9 +485,11 @@ def main(argv: list[str] | None = None) -> int:
         what = environment or (e.strerror or f"{type(e).__name__}: {e}")
         say(f"error: {what}{where}{_hint(e)}")
         return 1
-    except Exception as e:  # anything else: exit 1, with the traceback for a bug report (or in the log it names)
-        if getattr(e, "log_file", None) is None:
-            traceback.print_exc()
+    except WorkerFailed as e:  # a bug or a dead worker in a campaign: one line, the traceback in its log file
+        say(f"error: {type(e).__name__}: {e}{_hint(e)}")
+        return 1
+    except Exception as e:  # anything else: exit 1, with the traceback for a bug report
+        traceback.print_exc()
         say(f"error: {type(e).__name__}: {e}{_hint(e)}")
         return 1
 

@@ -7,20 +7,23 @@
   :class:`rig.robot.arm.MotionError`, a degenerate cloud :class:`rig.sensing.cloud.CloudError`); a campaign
   tries it again with the next retry's seed. It is the only error that makes an attempt invalid: any other
   exception raised in an episode is a bug and propagates (the campaign stops).
+- :class:`WorkerFailed`: such a bug, or a worker's death, stopped a campaign; one line, the traceback in the
+  campaign's log file it names (exit 1, every finished episode kept).
 - :class:`Interrupted`: a stop signal (SIGINT, SIGTERM, SIGHUP) ended the command (:mod:`rig.signals`); it takes
   the path of Ctrl-C (exit 1, every finished episode kept).
 
-Each is also the built-in exception it stands for (a ``ValueError``, an ``Exception``, a ``KeyboardInterrupt``),
-so a handler of those treats it as before; ``except RigError`` catches all three. Anything else that escapes a
-command is exit 1.
+Each is also the built-in exception it stands for (a ``ValueError``, an ``Exception``, a ``RuntimeError``, a
+``KeyboardInterrupt``), so a handler of those treats it as before; ``except RigError`` catches all four.
+Anything else that escapes a command is exit 1.
 """
 
 from __future__ import annotations
 
 import signal
 import sys
+from pathlib import Path
 
-__all__ = ["MAX_SEED", "AttemptError", "InputError", "Interrupted", "RigError", "say"]
+__all__ = ["MAX_SEED", "AttemptError", "InputError", "Interrupted", "RigError", "WorkerFailed", "say"]
 
 
 class RigError(BaseException):
@@ -34,6 +37,16 @@ class InputError(RigError, ValueError):
 
 class AttemptError(RigError, Exception):
     """An attempt that cannot be run to its labels: the episode is invalid, with this reason."""
+
+
+class WorkerFailed(RigError, RuntimeError):
+    """A campaign's attempt failed on a bug (an exception that is not bad input, a machine error or an
+    :class:`AttemptError`), or its worker died: the message is one line, the details (the traceback) are in
+    ``log_file``, so the command line prints no traceback of its own (exit 1)."""
+
+    def __init__(self, message: str, log_file: Path):
+        super().__init__(message)
+        self.log_file = log_file
 
 
 class Interrupted(RigError, KeyboardInterrupt):

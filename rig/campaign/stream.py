@@ -24,7 +24,7 @@ from rig.config import Config, config_from_toml
 from rig.episode.context import EpisodeContext, EpisodeSpec
 from rig.episode.runner import EpisodeRunner
 from rig.episode.scan_poses import remember_scan_poses
-from rig.errors import InputError
+from rig.errors import InputError, WorkerFailed
 from rig.io.episode_file import write_episode_file
 from rig.io.episode_record import jsonable
 from rig.io.live import LiveOptions
@@ -32,16 +32,6 @@ from rig.io.live_episode import live_view
 
 __all__ = ["ObjectJob", "StreamRunner", "WorkerFailed", "failures_logged", "run_attempt", "run_object_job",
            "write_error_log"]
-
-
-class WorkerFailed(RuntimeError):
-    """A campaign's attempt failed on a bug (an exception that is not bad input, a machine error or an
-    :class:`rig.errors.AttemptError`), or its worker died; the message is one line, the details are in
-    ``log_file`` (the command line prints no traceback of its own for it)."""
-
-    def __init__(self, message: str, log_file: Path):
-        super().__init__(message)
-        self.log_file = log_file
 
 
 def write_error_log(campaign_dir: Path, text: str) -> Path:
