@@ -5,6 +5,7 @@ topics and payloads as the file, with the server's clock on the episode's time."
 from __future__ import annotations
 
 import json
+import logging
 import socket
 import struct
 import time
@@ -173,6 +174,69 @@ def test_a_late_viewer_gets_the_latest_of_each_topic_again():
     finally:
         server.close()
         server.close()                    # idempotent
+
+
+def _wait_for(condition, timeout_s: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def test_a_subscription_the_sdk_refuses_gets_its_channel_advertised_again():
+    """The SDK can refuse a subscription to a channel it has just advertised (rig.io.live, "Refused
+    subscriptions"): its log line for a refusal is read (from a real refusal: a channel it never advertised), a
+    refused served channel is advertised again on the next message, and the viewer subscribes to the new one
+    and gets the topic's latest message on it; a refused channel not served changes nothing; and the topic is
+    advertised again at most READVERTISE_LIMIT times in an episode."""
+    from websockets.sync.client import connect
+
+    server = LiveServer(LiveOptions(port=0, speed=0.0))
+    try:
+        server.begin_episode(1_000)
+        server.publish("/scene", 1_000, b"scene")
+        served = {t: server.channel_id(t) for t in TOPICS}
+        unknown = max(served.values()) + 10_000
+        with connect(f"ws://127.0.0.1:{server.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=5,
+                     close_timeout=0.5) as ws:
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": unknown}]}))
+            assert _wait_for(lambda: unknown in server._refusals.refused), "the SDK's refusal was not read"
+        server.advance(2_000)
+        assert {t: server.channel_id(t) for t in TOPICS} == served and not server._refusals.refused
+
+        viewer = Viewer(server.port, topics={"/scene"})
+        viewer.start()
+        assert viewer.subscribed.wait(20)
+        scenes = lambda: [m for m in viewer.messages if m[0] == "/scene"]      # noqa: E731
+        assert _wait_for(lambda: len(scenes()) == 1)                            # the latest, on subscribing
+        refuse = logging.getLogger(live_mod.SDK_CLIENT_LOGGER)
+        refuse.error("Client 127.0.0.1:1 attempted to subscribe to unknown channel: %d", served["/scene"])
+        server.advance(3_000)
+        assert server.channel_id("/scene") != served["/scene"]
+        assert {t: server.channel_id(t) for t in TOPICS if t != "/scene"} == \
+            {t: c for t, c in served.items() if t != "/scene"}
+        assert _wait_for(lambda: len(scenes()) == 2), "the viewer did not get the scene on the new channel"
+        assert scenes()[1][1:] == (1_000, b"scene")
+        ids = {server.channel_id("/scene")}
+        for _ in range(live_mod.READVERTISE_LIMIT + 2):
+            refuse.error("Client 127.0.0.1:1 attempted to subscribe to unknown channel: %d",
+                         server.channel_id("/scene"))
+            server.publish("/tf", 3_000, b"tf")
+            ids.add(server.channel_id("/scene"))
+        assert len(ids) == live_mod.READVERTISE_LIMIT          # one advertised again already, then two more
+        viewer.stop()
+        viewer.join(10)
+        assert viewer.error is None, viewer.error
+        server.begin_episode(4_000)                            # a new episode: the count starts again
+        before = server.channel_id("/scene")
+        refuse.error("Client 127.0.0.1:1 attempted to subscribe to unknown channel: %d", before)
+        server.advance(4_000)
+        assert server.channel_id("/scene") != before
+    finally:
+        server.close()
+    assert not logging.getLogger(live_mod.SDK_CLIENT_LOGGER).filters        # the filter goes with the server
 
 
 def test_viewers_without_the_sdk_subprotocol_are_refused():

@@ -44,6 +44,16 @@ gets, while the file is written as before. Nothing here runs unless the live vie
   or rarely (everything but ``/tf`` and ``/episode/phase``) is kept for the episode and sent again when a
   client subscribes to its topic: a viewer connecting mid-episode still gets the fixed frames, the scene,
   the images and the record.
+- **Refused subscriptions.** The SDK (0.30) sends a channel's advertisement before it records the channel as
+  advertised to that client (rust/foxglove/src/websocket/connected_client.rs, ``advertise_channels``), so a
+  client that answers at once, on a loaded machine, can have its subscription refused as one to an unknown
+  channel: the SDK logs the refusal (logger ``foxglove.websocket.connected_client``), sends the client an error
+  and nothing more, and that topic stayed empty in the viewer for the whole episode. The server reads those log
+  records (:class:`_RefusalLog`) and advertises a refused topic's channel again, as a new channel, the next time
+  the episode sends a message or moves the clock (at most :data:`READVERTISE_LIMIT` times a topic and episode);
+  the viewer subscribes again and gets the topic's latest message. A refusal for a channel no longer served (a
+  slow viewer subscribing after the channel was advertised again) needs nothing: the new channel's
+  advertisement follows. With the SDK's logging turned off (``FOXGLOVE_LOG_LEVEL=off``) no refusal is seen.
 - **Address.** 127.0.0.1 unless another host is named; the stream is unauthenticated and unencrypted, so the
   command line warns when the address is not a loopback one.
 - **Clients cannot hold the command.** Nothing the rig does waits on a client: sending never blocks (the SDK
@@ -63,8 +73,10 @@ from __future__ import annotations
 import atexit
 import contextlib
 import ipaddress
+import logging
 import math
 import os
+import re
 import socket
 import stat
 import sys
@@ -97,6 +109,12 @@ _LINGER_S = 0.3          # time given to the server to send what is queued befor
 #: its stop to end after that); a viewer closes at once (module docstring, "Clients cannot hold the command").
 CLOSE_GRACE_S = 3.0
 _SETTLE_S = 0.5          # after a viewer's first subscription, time for its other panels to subscribe
+#: How many times a topic's channel is advertised again in one episode after the SDK refused a subscription
+#: to it (module docstring, "Refused subscriptions").
+READVERTISE_LIMIT = 3
+#: The SDK's logger, and its line, for a subscription to a channel it does not hold as advertised.
+SDK_CLIENT_LOGGER = "foxglove.websocket.connected_client"
+_REFUSED = re.compile(r"attempted to subscribe to unknown channel: (\d+)")
 
 
 @dataclass(frozen=True)
@@ -164,6 +182,31 @@ class _Listener(ServerListener):
         self._server._on_subscribe(channel.topic)
 
 
+class _RefusalLog(logging.Filter):
+    """Collects the channel ids of the subscriptions the SDK refused as unknown (module docstring, "Refused
+    subscriptions"). A filter on the SDK's logger, not a handler, so the records go where they went before
+    (stderr, when logging is not set up); it lets every record through. Called on the SDK's threads, with its
+    locks held: it only records."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.refused: set[int] = set()
+        self._ids_lock = threading.Lock()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        with contextlib.suppress(Exception):          # a log filter must never raise into the SDK
+            m = _REFUSED.search(record.getMessage())
+            if m:
+                with self._ids_lock:
+                    self.refused.add(int(m.group(1)))
+        return True
+
+    def take(self) -> set[int]:
+        with self._ids_lock:
+            ids, self.refused = self.refused, set()
+        return ids
+
+
 class LiveServer:
     """A Foxglove WebSocket server with the channels of an episode file; see the module docstring."""
 
@@ -182,11 +225,15 @@ class LiveServer:
         self._subscribed = threading.Event()
         self._clock_ns: int | None = None
         self._origin: tuple[float, int] | None = None    # (wall s, episode ns) the pace counts from
+        self._refusals = _RefusalLog()
+        self._readvertised: dict[str, int] = {}          # topic -> times advertised again this episode
+        logging.getLogger(SDK_CLIENT_LOGGER).addFilter(self._refusals)
         try:
             self._server = foxglove.start_server(name=name, host=options.host, port=options.port,
                                                  capabilities=[Capability.Time], server_listener=_Listener(self),
                                                  context=self._ctx)
         except RuntimeError as e:
+            logging.getLogger(SDK_CLIENT_LOGGER).removeFilter(self._refusals)
             raise InputError(f"--live-port {options.port}: cannot serve on {options.host} ({e})") from None
 
     def _channel(self, topic: str):
@@ -210,20 +257,40 @@ class LiveServer:
         """A new episode starts at ``start_ns``: viewers drop the previous one (see the module docstring)."""
         with self._lock:
             self._latched.clear()
+        self._readvertised.clear()
         if self._clock_ns is not None:            # a previous episode to drop (the first needs no new session)
             self._server.broadcast_time(max(0, self._clock_ns - 1))   # back in time: a seek for the viewer
             self._server.clear_session()
             for topic in sorted(READVERTISED):    # the viewers forgot these schemas (module docstring)
-                with self._lock:                  # unadvertised first: one channel per topic at any time
-                    forget_channel(self._channels[topic])
-                    self._channels[topic] = self._channel(topic)
+                self._advertise_again(topic)
         self._server.broadcast_time(max(0, int(start_ns) - LEAD_IN_NS))    # the lead-in (module docstring)
         self._clock_ns = int(start_ns)
         self._server.broadcast_time(self._clock_ns)
         self._origin = (time.perf_counter(), int(start_ns))
 
+    def _advertise_again(self, topic: str) -> None:
+        """Replace ``topic``'s channel by a new one: unadvertised first, one channel per topic at any time."""
+        with self._lock:
+            forget_channel(self._channels[topic])
+            self._channels[topic] = self._channel(topic)
+
+    def _answer_refusals(self) -> None:
+        """Advertise again the served channels whose subscription the SDK refused (module docstring)."""
+        if not self._refusals.refused:
+            return
+        ids = self._refusals.take()
+        for topic in sorted(t for t, ch in self._channels.items() if ch.id() in ids):
+            if self._readvertised.get(topic, 0) < READVERTISE_LIMIT:
+                self._readvertised[topic] = self._readvertised.get(topic, 0) + 1
+                self._advertise_again(topic)
+
+    def channel_id(self, topic: str) -> int:
+        """The id of the channel now serving ``topic``."""
+        return int(self._channels[topic].id())
+
     def advance(self, t_ns: int) -> None:
         """The episode reached ``t_ns``: wait for the pace, then move the viewers' clock."""
+        self._answer_refusals()
         if self.options.speed > 0 and self._origin is not None:
             wall0, ns0 = self._origin
             ahead = wall0 + (int(t_ns) - ns0) / 1e9 / self.options.speed - time.perf_counter()
@@ -235,6 +302,7 @@ class LiveServer:
 
     def publish(self, topic: str, t_ns: int, payload: bytes) -> None:
         """Send one message (kept for late subscribers unless its topic is in :data:`NOT_LATCHED`)."""
+        self._answer_refusals()
         if topic not in NOT_LATCHED:
             with self._lock:
                 self._latched[topic] = (int(t_ns), payload)
@@ -268,6 +336,7 @@ class LiveServer:
                         if stopper.is_alive():
                             say(f"live: {self.options.url()}: the server did not stop ({shut} connection(s) "
                                 f"shut down); leaving it")
+        logging.getLogger(SDK_CLIENT_LOGGER).removeFilter(self._refusals)
         for ch in self._channels.values():
             forget_channel(ch)
 
