@@ -1,14 +1,18 @@
 """A small articulated scene stepped by MuJoCo and the streams of one episode file of it: the record tests'
-shared inputs (tests/test_record.py, tests/test_record_damage.py)."""
+shared inputs (tests/test_record.py, tests/test_record_damage.py), and the module fixtures they both import
+(``model``, ``sim``, ``streams``, ``episode``)."""
 
 from __future__ import annotations
 
 import mujoco
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 from rig.episode.streams import EpisodeStreams
 from rig.frames import world_T_optical_from_camera
+from rig.io.mcap_reader import read_episode
+from rig.io.mcap_writer import write_episode_mcap
 from rig.model.objects import attach_object, box_object
 
 START_NS = 1_700_000_000_123_456_789
@@ -90,3 +94,28 @@ def make_streams(model, sim, rng=None) -> EpisodeStreams:
         config_toml='[physics]\ntimestep_s = 0.002\n[protocol]\npreset = "paper"\n',
         camera="wrist_camera", record_updates=[(0.0, {"episode_id": "box/000", "success": None}),
                                                (0.9, {"episode_id": "box/000", "success": True})])
+
+
+# the module fixtures both record test modules import: one model, one simulated episode and its file, per module
+
+@pytest.fixture(scope="module")
+def model() -> mujoco.MjModel:
+    return build_model()
+
+
+@pytest.fixture(scope="module")
+def sim(model):
+    """Real MuJoCo stepping: the arm swings under gravity and the object falls onto the table."""
+    return simulate(model)
+
+
+@pytest.fixture(scope="module")
+def streams(model, sim) -> EpisodeStreams:
+    return make_streams(model, sim)
+
+
+@pytest.fixture(scope="module")
+def episode(model, streams, tmp_path_factory):
+    path = tmp_path_factory.mktemp("ep") / "episodes" / "box" / "000.mcap"
+    nbytes = write_episode_mcap(path, model, streams)
+    return path, nbytes, read_episode(path)

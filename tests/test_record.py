@@ -9,10 +9,19 @@ import cv2
 import mujoco
 import numpy as np
 import pytest
-from record_scene import N_CANDIDATES, N_SAMPLES, START_NS, TETRA_M, build_model, make_streams, simulate
+from record_scene import (  # noqa: F401 - model, sim, streams, episode: the module fixtures
+    N_CANDIDATES,
+    N_SAMPLES,
+    START_NS,
+    TETRA_M,
+    episode,
+    make_streams,
+    model,
+    sim,
+    streams,
+)
 
 from rig.config import CloudConfig
-from rig.episode.streams import EpisodeStreams
 from rig.errors import InputError
 from rig.frames import make_T, pose_dict, quat_wxyz_to_mat, xyzw_to_wxyz
 from rig.io.episode_record import metadata_strings
@@ -23,29 +32,6 @@ from rig.io.topics import OPTICAL_FRAME, TOPICS
 from rig.model.objects import box_object
 from rig.sensing.cloud import crop_mask
 from rig.sensing.pinhole import Intrinsics, backproject
-
-
-@pytest.fixture(scope="module")
-def model() -> mujoco.MjModel:
-    return build_model()
-
-
-@pytest.fixture(scope="module")
-def sim(model):
-    """Real MuJoCo stepping: the arm swings under gravity and the object falls onto the table."""
-    return simulate(model)
-
-
-@pytest.fixture(scope="module")
-def streams(model, sim) -> EpisodeStreams:
-    return make_streams(model, sim)
-
-
-@pytest.fixture(scope="module")
-def episode(model, streams, tmp_path_factory):
-    path = tmp_path_factory.mktemp("ep") / "episodes" / "box" / "000.mcap"
-    nbytes = write_episode_mcap(path, model, streams)
-    return path, nbytes, read_episode(path)
 
 
 def _by_topic(ep, topic) -> list[EpisodeMessage]:

@@ -10,42 +10,23 @@ import subprocess
 from pathlib import Path
 
 import foxglove
-import mujoco
 import pytest
 from conftest import node_checker
 from foxglove.messages import Log, Timestamp
-from record_scene import build_model, make_streams, simulate
+from record_scene import (  # noqa: F401 - model, sim, streams, episode: the module fixtures
+    episode,
+    make_streams,
+    model,
+    sim,
+    streams,
+)
 
 from rig import atomic
-from rig.episode.streams import EpisodeStreams
 from rig.errors import InputError
 from rig.io import mcap_writer as rec
 from rig.io.episode_record import metadata_strings
 from rig.io.mcap_reader import read_episode
 from rig.io.mcap_writer import write_episode_mcap
-
-
-@pytest.fixture(scope="module")
-def model() -> mujoco.MjModel:
-    return build_model()
-
-
-@pytest.fixture(scope="module")
-def sim(model):
-    """Real MuJoCo stepping: the arm swings under gravity and the object falls onto the table."""
-    return simulate(model)
-
-
-@pytest.fixture(scope="module")
-def streams(model, sim) -> EpisodeStreams:
-    return make_streams(model, sim)
-
-
-@pytest.fixture(scope="module")
-def episode(model, streams, tmp_path_factory):
-    path = tmp_path_factory.mktemp("ep") / "episodes" / "box" / "000.mcap"
-    nbytes = write_episode_mcap(path, model, streams)
-    return path, nbytes, read_episode(path)
 
 
 def test_an_error_mid_write_leaves_no_file(model, streams, tmp_path, monkeypatch):
