@@ -56,6 +56,20 @@ def _same_file(fd: int, p: Path) -> bool:
     return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
 
 
+def _flock_or_close(fd: int) -> OSError | None:
+    """Take an exclusive lock on ``fd`` without waiting: None when taken; else ``fd`` is closed and the error
+    returned (BlockingIOError, another process holding the lock, is raised instead)."""
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise
+    except OSError as e:
+        os.close(fd)
+        return e
+    return None
+
+
 def _lock_dir(d: Path, what: str) -> int | None:
     """An exclusive lock on the directory ``d`` itself: its descriptor, None when the file system cannot lock a
     directory; BlockingIOError when another process holds it."""
@@ -65,13 +79,7 @@ def _lock_dir(d: Path, what: str) -> int | None:
         raise InputError(f"{what} {d}: not a directory") from None
     except OSError as e:
         raise InputError(f"{what} {d}: cannot open it to lock it ({e.strerror})") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise
-    except OSError:
-        os.close(fd)
+    if _flock_or_close(fd) is not None:
         return None           # no directory locks here (NFS): the lock file's lock holds alone
     return fd
 
@@ -86,14 +94,9 @@ def _lock_file(d: Path, what: str) -> int:
         raise InputError(f"{what} {d}: {p} is a directory, not a lock file") from None
     except OSError as e:
         raise InputError(f"{what} {d}: cannot open the lock file {p} ({e.strerror})") from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        os.close(fd)
-        raise
-    except OSError as e:
-        os.close(fd)
-        raise InputError(f"{what} {d}: cannot lock {p} ({e.strerror})") from None
+    failed = _flock_or_close(fd)
+    if failed is not None:
+        raise InputError(f"{what} {d}: cannot lock {p} ({failed.strerror})")
     if not _same_file(fd, p):      # removed or replaced between our open and our lock: another run's now
         os.close(fd)
         raise InputError(f"{what} {d}: the lock file {p} changed while it was being taken (another run is "
