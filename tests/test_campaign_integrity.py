@@ -10,7 +10,7 @@ import tomllib
 
 import pytest
 from conftest import collect, comparable, last_line, refused, tree
-from test_integrity import journal_lines, spawn_run, wait_for
+from test_integrity import spawn_running
 
 import rig.model.objects.catalog  # noqa: F401  (the module, not the function the package exports)
 from rig.campaign.check import check_campaign
@@ -134,10 +134,8 @@ def test_a_stamp_without_digests_resumes_with_a_warning_and_records_them(made, c
 @pytest.mark.slow
 def test_deleting_the_lock_file_under_a_running_writer_lets_no_second_writer_in(tmp_path):
     d = tmp_path / "live"
-    p = spawn_run(ARGS2, d)
+    p = spawn_running(ARGS2, d)
     try:
-        assert wait_for(lambda: journal_lines(d) >= 1, proc=p), p.stderr.read() if p.poll() is not None else ""
-        assert p.poll() is None, "the run ended before the test could see it running"
         (d / ".lock").unlink()
         r = collect("run", *ARGS2, "--out", d, "--resume", "--no-progress")
         refused(r, "being written by another run")

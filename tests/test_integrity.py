@@ -46,6 +46,20 @@ def spawn_run(args, out, *extra):
                             preexec_fn=default_signals)
 
 
+def spawn_running(args, out):
+    """A run of ``args`` into ``out``, seen running: it has journalled an attempt and has not ended (killed
+    when it is not seen so)."""
+    p = spawn_run(args, out)
+    try:
+        assert wait_for(lambda: journal_lines(out) >= 1, proc=p), p.stderr.read() if p.poll() is not None else ""
+        assert p.poll() is None, "the run ended before the test could see it running"
+    except BaseException:
+        p.kill()
+        p.communicate(timeout=60)
+        raise
+    return p
+
+
 def wait_for(cond, timeout=300, proc=None):
     t0 = time.time()
     while time.time() - t0 < timeout:
@@ -135,10 +149,8 @@ def test_a_fresh_run_into_a_campaign_being_written_names_the_writer(copy):
 @pytest.mark.slow
 def test_a_running_campaign_refuses_writers_and_readers(tmp_path):
     d = tmp_path / "live"
-    p = spawn_run(ARGS2, d)
+    p = spawn_running(ARGS2, d)
     try:
-        assert wait_for(lambda: journal_lines(d) >= 1, proc=p), p.stderr.read() if p.poll() is not None else ""
-        assert p.poll() is None, "the run ended before the test could see it running"
         refused(collect("run", *ARGS2, "--out", d, "--resume"), f"pid {p.pid}")
         refused(collect("run", *ARGS2, "--out", d), None)
         for cmd in (["check", d], ["report", d], ["export", d, "--format", "supermarket6dof", "--to",

@@ -195,19 +195,26 @@ def _finish(p: subprocess.Popen) -> str:
             p.communicate()
 
 
+def _signal_a_worker(d: Path, sig: int, env=None) -> tuple[subprocess.Popen, int, str]:
+    """A two-worker run of ARGS into ``d``; once it has journalled an attempt, ``sig`` to its first worker; the
+    run waited for: (the process, the worker's pid, its stderr)."""
+    p = _spawn("run", *ARGS, "--workers", "2", "--no-progress", "--out", d, env=env)
+    try:
+        assert _wait_for(lambda: _journal_lines(d) >= 1 and len(_workers(p.pid)) >= 2, p)
+        worker = _workers(p.pid)[0]
+        os.kill(worker, sig)
+    finally:
+        err = _finish(p)
+    return p, worker, err
+
+
 @pytest.mark.slow
 def test_a_stopped_worker_is_killed_and_its_stream_moves(reference, tmp_path):
     """SIGSTOP on a worker: the watchdog reports it in one line, kills it and gives its stream to a fresh
     worker; the run ends as an undisturbed one (the same records)."""
     d = tmp_path / "stall"
     env = dict(os.environ, **{STALL_ENV: "45"})      # over any attempt's time here, under the 60 s floor
-    p = _spawn("run", *ARGS, "--workers", "2", "--no-progress", "--out", d, env=env)
-    try:
-        assert _wait_for(lambda: _journal_lines(d) >= 1 and len(_workers(p.pid)) >= 2, p)
-        stopped = _workers(p.pid)[0]
-        os.kill(stopped, signal.SIGSTOP)
-    finally:
-        err = _finish(p)
+    p, stopped, err = _signal_a_worker(d, signal.SIGSTOP, env)
     assert p.returncode == 0, err[-3000:]
     stalls = [line for line in err.splitlines() if "made no progress" in line]
     assert len(stalls) == 1 and f"(pid {stalled_pid(stalls[0])})" in stalls[0], err[-3000:]
@@ -278,13 +285,7 @@ def test_a_fault_in_a_worker_stops_the_run_with_its_traceback_in_a_log(reference
 @pytest.mark.slow
 def test_a_killed_worker_is_reported_in_one_line(reference, tmp_path):
     d = tmp_path / "killed"
-    p = _spawn("run", *ARGS, "--workers", "2", "--no-progress", "--out", d)
-    try:
-        assert _wait_for(lambda: _journal_lines(d) >= 1 and len(_workers(p.pid)) >= 2, p)
-        victim = _workers(p.pid)[0]
-        os.kill(victim, signal.SIGKILL)
-    finally:
-        err = _finish(p)
+    p, victim, err = _signal_a_worker(d, signal.SIGKILL)
     assert p.returncode == 1 and "Traceback" not in err, err[-3000:]
     assert len(err.strip().splitlines()) == 1, err
     line = last_line(err)
