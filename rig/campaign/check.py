@@ -31,6 +31,7 @@ episode file against its line) are shared with ``run --resume``, which keeps onl
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -300,9 +301,9 @@ class Campaign:
         return out
 
 
-def orphan_files(directory: Path, records: list[EpisodeRecord]) -> list[Path]:
-    """Episode files under ``episodes/`` that no journal line names."""
-    named = {mcap_path(directory, r.object, r.attempt) for r in records}
+def orphan_files(directory: Path, attempts: Iterable[tuple[str, int]]) -> list[Path]:
+    """Episode files under ``episodes/`` that no journal line names; ``attempts``: the lines' (object, attempt)."""
+    named = {mcap_path(directory, obj, attempt) for obj, attempt in attempts}
     root = Path(directory) / "episodes"
     if not root.is_dir():
         return []
@@ -340,7 +341,7 @@ def check_campaign(directory: Path, check_files: bool = True, quick: bool = Fals
             prob = mcap_problem(path, r.episode_id) if quick else file_problem(path, r)
             if prob:
                 out.append(f"{r.episode_id}: {prob}")
-        for f in orphan_files(d, camp.records()):
+        for f in orphan_files(d, ((r.object, r.attempt) for r in camp.records())):
             out.append(f"{f.relative_to(d)}: an episode file without a journal line")
     return out
 

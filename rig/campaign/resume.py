@@ -272,7 +272,7 @@ def remove_unjournalled_files(out: Path, kept: list[dict]) -> list[Path]:
     """Remove the episode files that no kept journal line names (a writer killed between the file and its line,
     or a line resume dropped), saying so in one line: a file is kept only with its verified line, and an attempt
     still to run writes its file again."""
-    gone = orphan_files(out, [EpisodeRecord.from_json(r) for r in kept])
+    gone = orphan_files(out, ((r["object"], r["attempt"]) for r in kept))
     for f in gone:
         f.unlink(missing_ok=True)
     if gone:
